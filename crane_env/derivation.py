@@ -1,0 +1,295 @@
+"""Symbolic derivation of the equations of motion (paper Section 2), stage 1 of 3.
+
+Stages (pydy style): this module derives the symbolic model, :mod:`crane_env.codegen`
+prints it to compiled kernels (``crane_env/_generated_kernels.py``), and
+:mod:`crane_env.model` drives the kernels numerically.
+
+Formulation
+-----------
+Lagrange's equations (36) for a holonomic system are written in the
+equivalent projected Newton-Euler (Jacobian) form, which needs no
+``simplify`` and derives in seconds:
+
+.. math::
+
+    \\sum_b m_b J_b^T (J_b \\ddot q + \\dot J_b \\dot q + \\dot\\gamma e_z \\times J_b \\dot q)
+    + \\sum_b J_{\\Omega,b}^T (\\Theta_b \\dot\\Omega_b + \\Omega_b \\times \\Theta_b \\Omega_b)
+    + \\partial U / \\partial q = Q
+
+for all 13 coordinates ``q = [q_m, q_a]``. Positions are written in the
+rotating frame R (eqs. 3, 8-13); ``J_b`` maps ``q_dot`` to the Newtonian
+velocity expressed in R components (eq. 4), which does not depend on the
+slewing angle gamma. Body angular velocities follow from the *same* chains
+of elementary rotations as the positions (so eqs. (15)-(16) are replaced by
+what the rotation matrices imply).
+
+The jib is a distributed body (eq. 23): its points are
+``r_j(x) = sum_k f_k(x) d_k(q)`` with ``f = [1, x, Psi_1, Psi_2]``, so all
+jib integrals reduce to the moments ``I_kl = int mu f_k f_l dx`` (closed form,
+computed numerically in :mod:`crane_env.model`) and the stiffness integrals
+``K_v = E I int Psi_i'' Psi_k'' dx`` (eq. 26).
+
+Resulting structure (eq. 37), split into the unactuated rows ``q_m`` and
+the actuated rows ``q_a``::
+
+    M_full(q) q_ddot + k_full(q, q_dot) = Q,   M = M_full[m, m],
+    B_u = -M_full[m, a],   k = k_full[m],   drive forces Q_a = M_full[a, :] q_ddot + k_full[a]
+
+Kinematics variants (``kinematics=``)
+-------------------------------------
+``"paper"`` (default): eq. (2) literally: jib attitude
+``R_jt = R_z(nu_z) R_x(nu_x) R_y(alpha_j - alpha_t)`` ignores ``nu_y``, the
+jib root is at ``R_y(nu_y) R_x(nu_x) [0, 0, h_tu]``, the upper tower's CoM at
+``R_z(nu_z) R_y(nu_y) R_x(nu_x) [0, 0, s_tu]`` (eq. 9).
+``"consistent"``: the jib is carried by the upper tower as one rigid joint:
+``R_jt = R_z R_y(nu_y) R_x R_y(alpha_j - alpha_t)`` and the jib root at
+``R_z R_y R_x [0, 0, h_tu]``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import sympy as sp
+
+#: Unactuated (mechanical) coordinates q_m, eq. (1) with v(x, t) from eq. (27).
+Q_M_NAMES = (
+    "nu_z",  # tower joint torsion [rad]
+    "nu_y",  # tower joint bending about y (radial plane) [rad]
+    "nu_x",  # tower joint bending about x (slewing plane) [rad]
+    "beta",  # jib rotation in the radial plane (guying spring) [rad]
+    "q_v1",  # jib slewing bending, Ritz coordinate 1 (tip deflection of Psi_1) [m]
+    "q_v2",  # jib slewing bending, Ritz coordinate 2 [m]
+    "phi_x",  # upper pendulum (rope) angle about x: tangential sway [rad]
+    "phi_y",  # upper pendulum angle about y: radial sway [rad]
+    "psi_x",  # lower pendulum (sling) angle about x (paper's lower phi_x) [rad]
+    "psi_y",  # lower pendulum angle about y (paper's lower phi_y) [rad]
+)
+#: Actuated coordinates q_a (eq. 37).
+Q_A_NAMES = ("gamma", "x_tr", "l")
+Q_NAMES = Q_M_NAMES + Q_A_NAMES
+N_M = len(Q_M_NAMES)
+N_A = len(Q_A_NAMES)
+N_Q = N_M + N_A
+
+#: Numeric parameter vector of the kernels, in order. Filled by crane_env.model.pack_parameters.
+PARAM_NAMES = (
+    "r", "alpha_t", "alpha_j", "h_tl", "h_tu", "s_tl", "s_tu", "l_j",
+    "m_tl", "m_tu", "theta_tl1", "theta_tl2", "theta_tl3",
+    "theta_tu1", "theta_tu2", "theta_tu3", "theta_j1", "theta_j2", "theta_j3",
+    "m_cw", "x_cw", "z_cw", "m_tr", "m_h", "m_pl", "l_dp",
+    "c_tx", "c_ty", "c_tz", "c_jy", "kv11", "kv12", "kv22", "g",
+    "a11", "a12", "a13", "a14", "a21", "a22", "a23", "a24", "a25",
+    "I00", "I01", "I02", "I03", "I11", "I12", "I13", "I22", "I23", "I33",
+)  # fmt: skip
+N_P = len(PARAM_NAMES)
+
+KINEMATICS = ("paper", "consistent")
+#: Points whose positions the ``points`` kernel returns.
+POINT_NAMES = ("tower_top", "jib_root", "jib_tip", "trolley", "hook", "payload")
+
+
+def rot(axis: str, angle: sp.Expr) -> sp.Matrix:
+    """Elementary rotation matrices, eqs. (5)-(7)."""
+    c, s = sp.cos(angle), sp.sin(angle)
+    if axis == "x":
+        return sp.Matrix([[1, 0, 0], [0, c, -s], [0, s, c]])
+    if axis == "y":
+        return sp.Matrix([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+    if axis == "z":
+        return sp.Matrix([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    raise ValueError(f"axis must be x, y or z, got {axis!r}")
+
+
+_AXES = {"x": sp.Matrix([1, 0, 0]), "y": sp.Matrix([0, 1, 0]), "z": sp.Matrix([0, 0, 1])}
+
+
+def chain_matrix(chain: list[tuple[str, sp.Expr]]) -> sp.Matrix:
+    """Product R_1 R_2 ... R_n of elementary rotations."""
+    m = sp.eye(3)
+    for axis, angle in chain:
+        m = m * rot(axis, angle)
+    return m
+
+
+def chain_body_rate(chain: list[tuple[str, sp.Expr]], rates: dict) -> sp.Matrix:
+    """Angular velocity of ``R_1 ... R_n`` relative to the base, in body axes.
+
+    ``Omega = sum_i theta_dot_i (R_{i+1} ... R_n)^T a_i`` -- the exact
+    angular velocity implied by the rotation matrices (replaces eqs. 15-16).
+    """
+    omega = sp.zeros(3, 1)
+    for i, (axis, angle) in enumerate(chain):
+        rate = sum(sp.diff(angle, s) * rates[s] for s in angle.free_symbols if s in rates)
+        if rate == 0:
+            continue
+        tail = chain_matrix(chain[i + 1 :])
+        omega += rate * (tail.T * _AXES[axis])
+    return omega
+
+
+@dataclass
+class Derivation:
+    """The symbolic model: inputs and outputs for code generation."""
+
+    q: list[sp.Symbol]
+    qd: list[sp.Symbol]
+    p: list[sp.Symbol]
+    M_full: sp.Matrix  # 13 x 13 mass matrix
+    k_full: sp.Matrix  # 13 bias vector (velocity terms, gravity, elasticity)
+    T: sp.Expr  # kinetic energy [J]
+    U: sp.Expr  # potential energy (gravity + elastic) [J]
+    K_static: sp.Matrix  # d(dU/dq_m)/dq, 10 x 13: the stiffness of eq. (39)
+    points: sp.Matrix  # Newtonian positions of named points, 3 x n (before R_z(gamma))
+    point_names: tuple[str, ...]
+
+
+def derive(kinematics: str = "paper") -> Derivation:
+    """Derive M_full, k_full, energies and the static stiffness symbolically.
+
+    Parameters
+    ----------
+    kinematics
+        ``"paper"`` (eq. (2) literally, default) or ``"consistent"``; see module docstring.
+    """
+    if kinematics not in KINEMATICS:
+        raise ValueError(f"kinematics must be one of {KINEMATICS}, got {kinematics!r}")
+    q = list(sp.symbols(Q_NAMES, real=True))
+    qd = list(sp.symbols([n + "_d" for n in Q_NAMES], real=True))
+    p = list(sp.symbols(PARAM_NAMES, real=True))
+    P = dict(zip(PARAM_NAMES, p, strict=True))
+    nu_z, nu_y, nu_x, beta, q1, q2, phx, phy, psx, psy, gamma, x_tr, rope = q
+    rates = dict(zip(q, qd, strict=True))
+    gamma_d = qd[10]
+    ez = sp.Matrix([0, 0, 1])
+    offset = sp.Matrix([P["r"], 0, 0])  # tower foot from the slewing axis, eq. (4)
+    at, aj = P["alpha_t"], P["alpha_j"]
+
+    # --- attitudes (relative to R) as chains of elementary rotations ---
+    tower_u = [("y", at), ("z", nu_z), ("y", nu_y), ("x", nu_x)]  # eq. (21)
+    if kinematics == "paper":
+        jib = [("y", at), ("z", nu_z), ("x", nu_x), ("y", aj - at), ("y", beta)]  # eqs. (2), (20)
+        top = chain_matrix([("y", nu_y), ("x", nu_x)]) * sp.Matrix([0, 0, P["h_tu"]])  # eq. (2)
+    else:
+        jib = [("y", at), ("z", nu_z), ("y", nu_y), ("x", nu_x), ("y", aj - at), ("y", beta)]
+        top = chain_matrix([("z", nu_z), ("y", nu_y), ("x", nu_x)]) * sp.Matrix([0, 0, P["h_tu"]])
+    R_at = rot("y", at)
+    R_j = chain_matrix(jib)
+
+    # --- positions in R (origin: tower foot) ---
+    r_tl = R_at * sp.Matrix([0, 0, P["s_tl"]])  # eq. (8)
+    r_tu = R_at * (
+        chain_matrix([("z", nu_z), ("y", nu_y), ("x", nu_x)]) * sp.Matrix([0, 0, P["s_tu"]])
+        + sp.Matrix([0, 0, P["h_tl"]])
+    )  # eqs. (9), (3)
+    root = R_at * (top + sp.Matrix([0, 0, P["h_tl"]]))  # jib root, eqs. (2)-(3)
+    # jib points r_j(x) = d0 + x d1 + Psi_1(x) d2 + Psi_2(x) d3, eq. (10), (27)
+    d_axis = R_j * sp.Matrix([1, 0, 0])
+    d_lat = R_j * sp.Matrix([0, 1, 0])  # R_y(beta) e_y = e_y
+    d = [root, d_axis, q1 * d_lat, q2 * d_lat]
+    xi = x_tr / P["l_j"]
+    psi1 = P["a11"] * xi**5 + P["a12"] * xi**4 + P["a13"] * xi**3 + P["a14"] * xi**2  # eq. (32)
+    psi2 = (
+        P["a21"] * xi**6 + P["a22"] * xi**5 + P["a23"] * xi**4 + P["a24"] * xi**3 + P["a25"] * xi**2
+    )  # eq. (33)
+    r_tr = root + x_tr * d_axis + (psi1 * q1 + psi2 * q2) * d_lat  # trolley on the deformed jib
+    r_h = r_tr - chain_matrix([("y", phy), ("x", phx)]) * sp.Matrix([0, 0, rope])  # eq. (11)
+    r_pl = r_h - chain_matrix([("y", psy), ("x", psx)]) * sp.Matrix([0, 0, P["l_dp"]])  # (12)
+    r_cw = sp.Matrix([-P["x_cw"], 0, P["z_cw"]])  # eq. (13)
+
+    qdv = sp.Matrix(qd)
+    qv = sp.Matrix(q)
+
+    def point_jac(r: sp.Matrix) -> tuple[sp.Matrix, sp.Matrix]:
+        """Velocity Jacobian (Newtonian velocity in R axes) and bias acceleration."""
+        J = r.jacobian(qv)
+        J[:, 10] = ez.cross(r + offset)  # slewing: gamma_dot e_z x (r + [r, 0, 0]), eq. (4)
+        u = J * qdv
+        a_bias = u.jacobian(qv) * qdv + gamma_d * ez.cross(u)
+        return J, a_bias
+
+    M = sp.zeros(N_Q, N_Q)
+    k = sp.zeros(N_Q, 1)
+    T = sp.Integer(0)
+    U = sp.Integer(0)
+    g = P["g"]
+    # point masses and the centres of mass of the rigid tower parts (eq. 23, 25)
+    for mass, r in (
+        (P["m_cw"], r_cw),
+        (P["m_tl"], r_tl),
+        (P["m_tu"], r_tu),
+        (P["m_tr"], r_tr),
+        (P["m_h"], r_h),
+        (P["m_pl"], r_pl),
+    ):
+        J, a_b = point_jac(r)
+        M += mass * (J.T * J)
+        k += mass * (J.T * a_b)
+        u = J * qdv
+        T += mass * (u.T * u)[0] / 2
+        U += mass * g * r[2]
+
+    # distributed jib mass (eq. 23, 25): moments I_kl = int mu f_k f_l dx
+    Imat = [
+        [P["I00"], P["I01"], P["I02"], P["I03"]],
+        [P["I01"], P["I11"], P["I12"], P["I13"]],
+        [P["I02"], P["I12"], P["I22"], P["I23"]],
+        [P["I03"], P["I13"], P["I23"], P["I33"]],
+    ]
+    jacs = [point_jac(dk) for dk in d]
+    # d1..d3 are directions/deflections: their own "offset" is not there (only d0 is a point)
+    for kk in (1, 2, 3):
+        J = d[kk].jacobian(qv)
+        J[:, 10] = ez.cross(d[kk])
+        u = J * qdv
+        jacs[kk] = (J, u.jacobian(qv) * qdv + gamma_d * ez.cross(u))
+    for kk in range(4):
+        Jk = jacs[kk][0]
+        PJ = sp.zeros(3, N_Q)
+        Pa = sp.zeros(3, 1)
+        for ll in range(4):
+            PJ += Imat[kk][ll] * jacs[ll][0]
+            Pa += Imat[kk][ll] * jacs[ll][1]
+        M += Jk.T * PJ
+        k += Jk.T * Pa
+        T += ((Jk * qdv).T * (PJ * qdv))[0] / 2
+        U += g * Imat[0][kk] * d[kk][2]
+
+    # rigid-body rotation (eq. 24): body-axis angular velocity from the same rotations
+    for theta, chain in (
+        ((P["theta_tl1"], P["theta_tl2"], P["theta_tl3"]), [("y", at)]),
+        ((P["theta_tu1"], P["theta_tu2"], P["theta_tu3"]), tower_u),
+        ((P["theta_j1"], P["theta_j2"], P["theta_j3"]), jib),
+    ):
+        R_b = chain_matrix(chain)
+        omega = R_b.T * ez * gamma_d + chain_body_rate(chain, rates)
+        Jw = omega.jacobian(qdv)
+        Th = sp.diag(*theta)
+        w_bias = omega.jacobian(qv) * qdv
+        M += Jw.T * Th * Jw
+        k += Jw.T * (Th * w_bias + omega.cross(Th * omega))
+        T += (omega.T * Th * omega)[0] / 2
+
+    # elastic energy (eq. 26) with the Ritz discretisation (27)
+    U_el = (
+        P["c_tz"] * nu_z**2 + P["c_ty"] * nu_y**2 + P["c_tx"] * nu_x**2 + P["c_jy"] * beta**2
+    ) / 2 + (P["kv11"] * q1**2 + 2 * P["kv12"] * q1 * q2 + P["kv22"] * q2**2) / 2
+    U += U_el
+    grad_U = sp.Matrix([U]).jacobian(qv).T
+    k += grad_U
+    K_static = grad_U[:N_M, :].jacobian(qv)
+
+    jib_tip = root + P["l_j"] * d_axis + (q1 * _psi_tip(P, 1) + q2 * _psi_tip(P, 2)) * d_lat
+    r_top = R_at * (
+        chain_matrix([("z", nu_z), ("y", nu_y), ("x", nu_x)]) * sp.Matrix([0, 0, P["h_tu"]])
+        + sp.Matrix([0, 0, P["h_tl"]])
+    )
+    pts = sp.Matrix.hstack(*(v + offset for v in (r_top, root, jib_tip, r_tr, r_h, r_pl)))
+    return Derivation(q, qd, p, M, k, T, U, K_static, pts, POINT_NAMES)
+
+
+def _psi_tip(P: dict, i: int) -> sp.Expr:
+    """Psi_i(l_j) (= Psi_li of eq. 30) as the sum of the polynomial coefficients."""
+    if i == 1:
+        return P["a11"] + P["a12"] + P["a13"] + P["a14"]
+    return P["a21"] + P["a22"] + P["a23"] + P["a24"] + P["a25"]

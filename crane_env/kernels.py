@@ -1,0 +1,242 @@
+"""Numeric driver, stage 3 of 3: compiled right-hand side, drive model and integrator.
+
+Everything here is ``numba.njit(cache=True)`` and takes the generated
+``rhs_terms_*`` kernel as its first argument (a numba dispatcher), so that a
+kinematics variant is compiled only when it is used.
+
+State layout: ``x = [q (13), q_dot (13)]`` with ``q = [q_m (10), q_a (3)]``,
+``q_a = [gamma, x_tr, l]`` (see :mod:`crane_env.derivation`).
+
+Drive model: in each integrator step of length ``dt`` the applied drive
+accelerations are constant. They are the commanded accelerations clipped to
+the acceleration limit, then to what keeps the speed within its limit at the
+end of the step, then to what still lets the drive stop at a position
+limit with its maximum acceleration (``v^2 <= 2 a_max d`` after the step).
+Starting inside the limits, a drive never passes them. Within a step the
+drive coordinates are then polynomials of degree two, which every
+Runge-Kutta method of order >= 2 integrates exactly.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+N_M = 10
+N_A = 3
+N_Q = 13
+N_X = 26
+IDX_M_PL = 24  # index of m_pl in the parameter vector (checked in tests)
+
+# status codes returned by the integrators
+OK = 0
+NONFINITE = 1  # the state became non-finite or exceeded the blow-up bound
+NOT_PD = 2  # the mass matrix lost positive definiteness (numerically singular)
+STATUS_TEXT = {OK: "ok", NONFINITE: "non-finite state", NOT_PD: "singular mass matrix"}
+#: |q_m| beyond which the structure or pendulum has blown up [rad or m]
+BLOWUP_BOUND = 50.0
+
+
+@njit(cache=True, nogil=True)
+def cholesky_solve(A, b, n):
+    """Solve A x = b in place (b <- x) for SPD A (lower triangle overwritten).
+
+    Returns False if A is not numerically positive definite.
+    """
+    for j in range(n):
+        s = A[j, j]
+        for m in range(j):
+            s -= A[j, m] * A[j, m]
+        if not s > 0.0:
+            return False
+        d = math.sqrt(s)
+        A[j, j] = d
+        for i in range(j + 1, n):
+            s = A[i, j]
+            for m in range(j):
+                s -= A[i, m] * A[j, m]
+            A[i, j] = s / d
+    for i in range(n):  # forward: L y = b
+        s = b[i]
+        for m in range(i):
+            s -= A[i, m] * b[m]
+        b[i] = s / A[i, i]
+    for i in range(n - 1, -1, -1):  # backward: L^T x = y
+        s = b[i]
+        for m in range(i + 1, n):
+            s -= A[m, i] * b[m]
+        b[i] = s / A[i, i]
+    return True
+
+
+@njit(cache=True, nogil=True)
+def accel_m(terms, q, qd, qdd_a, p, D, M, B, k, out):
+    """q_ddot_m = M^-1 (B_u q_ddot_a - k - D q_dot_m), eq. (37) (+ optional damping D).
+
+    Zero payload mass selects the hook-only model: the lower pendulum carries
+    no mass, its two rows vanish, and its angles are held (acceleration zero).
+    Returns False if M is not positive definite.
+    """
+    terms(q, qd, p, M, B, k)
+    for i in range(N_M):
+        s = -k[i]
+        for j in range(N_A):
+            s += B[i, j] * qdd_a[j]
+        for j in range(N_M):
+            s -= D[i, j] * qd[j]
+        out[i] = s
+    if p[IDX_M_PL] == 0.0:
+        for i in (8, 9):
+            for j in range(N_M):
+                M[i, j] = 0.0
+                M[j, i] = 0.0
+            M[i, i] = 1.0
+            out[i] = 0.0
+    return cholesky_solve(M, out, N_M)
+
+
+@njit(cache=True, nogil=True)
+def derivative(terms, x, a, p, D, M, B, k, qddm, dx):
+    """dx/dt of the state for constant drive accelerations ``a`` (3)."""
+    q = x[:N_Q]
+    qd = x[N_Q:]
+    ok = accel_m(terms, q, qd, a, p, D, M, B, k, qddm)
+    for i in range(N_Q):
+        dx[i] = qd[i]
+    for i in range(N_M):
+        dx[N_Q + i] = qddm[i]
+    for i in range(N_A):
+        dx[N_Q + N_M + i] = a[i]
+    return ok
+
+
+@njit(cache=True, nogil=True)
+def drive_accel(x, a_cmd, lim, dt, a_out):
+    """Applied drive accelerations for one step (see module docstring).
+
+    ``lim`` is (3, 4): max speed, max acceleration, min position, max position.
+    Returns True if any drive was limited (saturation).
+    """
+    saturated = False
+    for i in range(N_A):
+        pos = x[N_M + i]
+        vel = x[N_Q + N_M + i]
+        vmax = lim[i, 0]
+        amax = lim[i, 1]
+        a = a_cmd[i]
+        v_hi = vmax
+        v_lo = -vmax
+        d_hi = lim[i, 3] - pos
+        d_lo = pos - lim[i, 2]
+        # end-of-step speed from which the drive still stops at the limit with a_max:
+        # v1^2 <= 2 a_max (d - (v + v1) dt / 2)  (exact for piecewise-constant acceleration)
+        if d_hi < math.inf:
+            disc = amax * amax * dt * dt + 8.0 * amax * (d_hi - 0.5 * vel * dt)
+            v_hi = min(v_hi, 0.5 * (-amax * dt + math.sqrt(max(disc, 0.0))))
+        if d_lo < math.inf:
+            disc = amax * amax * dt * dt + 8.0 * amax * (d_lo + 0.5 * vel * dt)
+            v_lo = max(v_lo, -0.5 * (-amax * dt + math.sqrt(max(disc, 0.0))))
+        b = min(max(a, -amax), amax)
+        b = min(max(b, (v_lo - vel) / dt), (v_hi - vel) / dt)
+        b = min(max(b, -amax), amax)
+        if b != a:
+            saturated = True
+        a_out[i] = b
+    return saturated
+
+
+@njit(cache=True, nogil=True)
+def _finite_and_bounded(x):
+    for i in range(N_X):
+        if not math.isfinite(x[i]):
+            return False
+    for i in range(N_M):
+        if abs(x[i]) > BLOWUP_BOUND:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def integrate(terms, x, a_cmd, p, D, lim, dt, n_steps, a_mean, tab_a, tab_b):
+    """Advance ``x`` in place by ``n_steps`` fixed steps of ``dt`` with commanded ``a_cmd``.
+
+    Explicit Runge-Kutta with the Butcher tableau ``(tab_a, tab_b)`` (see
+    :mod:`crane_env.tableaux`; the stage times are implied, the system being
+    autonomous within a step). Writes the mean applied drive accelerations
+    to ``a_mean`` (3). Returns ``(status, n_saturated_steps)``.
+    """
+    n_st = tab_b.shape[0]
+    M = np.empty((N_M, N_M))
+    B = np.empty((N_M, N_A))
+    k = np.empty(N_M)
+    qddm = np.empty(N_M)
+    K = np.empty((n_st, N_X))
+    xs = np.empty(N_X)
+    a = np.empty(N_A)
+    for i in range(N_A):
+        a_mean[i] = 0.0
+    n_sat = 0
+    for _ in range(n_steps):
+        if drive_accel(x, a_cmd, lim, dt, a):
+            n_sat += 1
+        for i in range(N_A):
+            a_mean[i] += a[i] / n_steps
+        ok = True
+        for s in range(n_st):
+            for i in range(N_X):
+                acc = 0.0
+                for j in range(s):
+                    acc += tab_a[s, j] * K[j, i]
+                xs[i] = x[i] + dt * acc
+            ok &= derivative(terms, xs, a, p, D, M, B, k, qddm, K[s])
+        if not ok:
+            return NOT_PD, n_sat
+        for i in range(N_X):
+            acc = 0.0
+            for s in range(n_st):
+                acc += tab_b[s] * K[s, i]
+            x[i] += dt * acc
+        if not _finite_and_bounded(x):
+            return NONFINITE, n_sat
+    return OK, n_sat
+
+
+@njit(cache=True, nogil=True)
+def integrate_batch(terms, X, A, P, D, lim, dt, n_steps, A_mean, status, n_sat, tab_a, tab_b):
+    """:func:`integrate` for N cranes, each with its own state, input and parameters.
+
+    Shapes: X (N, 26), A (N, 3), P (N, n_p), D (N, 10, 10), lim (N, 3, 4),
+    A_mean (N, 3), status (N,) int64, n_sat (N,) int64. A crane whose status is
+    already non-zero is skipped (its state is left as it was).
+    """
+    for n in range(X.shape[0]):
+        if status[n] != OK:
+            continue
+        s, m = integrate(
+            terms, X[n], A[n], P[n], D[n], lim[n], dt, n_steps, A_mean[n], tab_a, tab_b
+        )
+        status[n] = s
+        n_sat[n] = m
+
+
+@njit(cache=True, nogil=True)
+def integrate_record(terms, x, a_cmd, p, D, lim, dt, n_steps, out, a_out, tab_a, tab_b):
+    """Like :func:`integrate` but records the state after every step.
+
+    ``out`` is (n_steps + 1, 26) (row 0 = initial state), ``a_out`` (n_steps, 3)
+    the applied accelerations. Returns the status and the number of steps done.
+    """
+    a1 = np.empty(N_A)
+    for i in range(N_X):
+        out[0, i] = x[i]
+    for s in range(n_steps):
+        st, _ = integrate(terms, x, a_cmd, p, D, lim, dt, 1, a1, tab_a, tab_b)
+        for i in range(N_A):
+            a_out[s, i] = a1[i]
+        for i in range(N_X):
+            out[s + 1, i] = x[i]
+        if st != OK:
+            return st, s + 1
+    return OK, n_steps

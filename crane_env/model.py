@@ -1,0 +1,510 @@
+"""The crane model: parameters + operating point -> fast, compiled simulation.
+
+>>> from crane_env.model import CraneModel
+>>> model = CraneModel()                       # embedded reference crane, 600 kg payload
+>>> x0 = model.rest_state(x_tr=30.0, l=20.0)   # static equilibrium, eq. (38)
+>>> x1, info = model.step(x0, [0.02, 0.0, 0.0], 0.1)   # slew with 0.02 rad/s^2 for 0.1 s
+
+The physics lives in three stages: :mod:`crane_env.derivation` (sympy),
+:mod:`crane_env.codegen` (generated numba kernels) and :mod:`crane_env.kernels`
+(integrator and drive model). This module packs parameters and offers the
+Python interface. It knows nothing of Gymnasium.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.polynomial import Polynomial
+
+from crane_env import _generated_kernels as _gk
+from crane_env import kernels as _k
+from crane_env.derivation import KINEMATICS, N_A, N_M, N_P, N_Q, PARAM_NAMES, Q_NAMES
+from crane_env.parameters import CraneParameters, OperatingPoint
+from crane_env.tableaux import TABLEAUX
+
+N_X = 2 * N_Q
+#: [s] default integrator step of the default method (fixed-step DOP853, 8th order);
+#: see README "Integrator" for the stability and accuracy argument.
+DEFAULT_DT = 0.01
+DEFAULT_METHOD = "dop853"
+STATE_NAMES = Q_NAMES + tuple(n + "_dot" for n in Q_NAMES)
+_P_INDEX = {n: i for i, n in enumerate(PARAM_NAMES)}
+assert _P_INDEX["m_pl"] == _k.IDX_M_PL
+
+
+def psi_polynomials(params: CraneParameters) -> tuple[Polynomial, Polynomial]:
+    """Shape functions Psi_1, Psi_2 (eqs. 32-33) as polynomials in x_j [m]."""
+    lj = params.l_j
+    c1 = np.zeros(6)
+    c1[[5, 4, 3, 2]] = params.psi1
+    c2 = np.zeros(7)
+    c2[[6, 5, 4, 3, 2]] = params.psi2
+    scale1 = lj ** -np.arange(6.0)
+    scale2 = lj ** -np.arange(7.0)
+    return Polynomial(c1 * scale1), Polynomial(c2 * scale2)
+
+
+def jib_integrals(params: CraneParameters) -> dict[str, float]:
+    """Closed-form jib integrals of eqs. (23), (25), (26).
+
+    ``I_kl = int_0^l_j mu(x) f_k(x) f_l(x) dx`` with ``f = [1, x, Psi_1, Psi_2]``
+    and ``mu`` of eq. (47); ``kv_ik = E I_zz,j int Psi_i'' Psi_k'' dx``.
+    """
+    p1, p2 = psi_polynomials(params)
+    mu = Polynomial([params.mu0, params.mu1])
+    f = [Polynomial([1.0]), Polynomial([0.0, 1.0]), p1, p2]
+    lj = params.l_j
+
+    def integral(poly: Polynomial) -> float:
+        anti = poly.integ()
+        return float(anti(lj) - anti(0.0))
+
+    out = {}
+    for a in range(4):
+        for b in range(a, 4):
+            out[f"I{a}{b}"] = integral(mu * f[a] * f[b])
+    ei = params.e_j * params.i_zz_j
+    d1, d2 = p1.deriv(2), p2.deriv(2)
+    out["kv11"] = ei * integral(d1 * d1)
+    out["kv12"] = ei * integral(d1 * d2)
+    out["kv22"] = ei * integral(d2 * d2)
+    return out
+
+
+def pack_parameters(params: CraneParameters, op: OperatingPoint) -> np.ndarray:
+    """The kernels' parameter vector (order of ``derivation.PARAM_NAMES``)."""
+    values = {f.name: getattr(params, f.name) for f in dataclasses.fields(params)}
+    flat: dict[str, float] = {}
+    for name in (
+        "r",
+        "alpha_t",
+        "alpha_j",
+        "h_tl",
+        "h_tu",
+        "s_tl",
+        "s_tu",
+        "l_j",
+        "m_tl",
+        "m_tu",
+        "m_cw",
+        "x_cw",
+        "z_cw",
+        "m_tr",
+        "c_tx",
+        "c_ty",
+        "c_tz",
+        "c_jy",
+        "g",
+    ):
+        flat[name] = float(values[name])
+    for part in ("tl", "tu", "j"):
+        for i, v in enumerate(values[f"theta_{part}"]):
+            flat[f"theta_{part}{i + 1}"] = float(v)
+    for i, v in enumerate(params.psi1):
+        flat[f"a1{i + 1}"] = float(v)
+    for i, v in enumerate(params.psi2):
+        flat[f"a2{i + 1}"] = float(v)
+    flat.update(jib_integrals(params))
+    flat["m_h"] = float(op.hook_mass)
+    flat["m_pl"] = float(op.payload_mass)
+    flat["l_dp"] = float(op.sling_length)
+    missing = set(PARAM_NAMES) - set(flat)
+    if missing:  # pragma: no cover - guards derivation/packing drift
+        raise RuntimeError(f"parameters not packed: {sorted(missing)}")
+    p = np.array([flat[n] for n in PARAM_NAMES], dtype=np.float64)
+    if not np.all(np.isfinite(p)):
+        bad = [n for n, v in zip(PARAM_NAMES, p, strict=True) if not np.isfinite(v)]
+        raise ValueError(f"non-finite model parameters: {bad}")
+    return p
+
+
+def drive_limits(params: CraneParameters) -> np.ndarray:
+    """(3, 4) array of max speed, max acceleration, min and max position per drive."""
+    rows = []
+    for d in (params.slewing, params.trolley, params.hoist):
+        rows.append([d.max_speed, d.max_acceleration, d.min_position, d.max_position])
+    return np.array(rows, dtype=np.float64)
+
+
+def _kernel(name: str, kinematics: str):
+    if kinematics not in KINEMATICS:
+        raise ValueError(f"kinematics must be one of {KINEMATICS}, got {kinematics!r}")
+    return getattr(_gk, f"{name}_{kinematics}")
+
+
+class SimulationError(RuntimeError):
+    """Raised when the integration fails (non-finite state, singular mass matrix)."""
+
+
+@dataclass
+class Trajectory:
+    """Result of :meth:`CraneModel.simulate`: states at times ``t``. SI units."""
+
+    t: np.ndarray  # (n,) [s]
+    x: np.ndarray  # (n, 26) states, columns STATE_NAMES
+    a: np.ndarray  # (n, 3) applied drive accelerations held from t[i] to t[i+1]
+    status: str = "ok"
+
+    def column(self, name: str) -> np.ndarray:
+        """One state column by name (see ``STATE_NAMES``)."""
+        return self.x[:, STATE_NAMES.index(name)]
+
+
+class CraneModel:
+    """Flexible multibody model of a self-erecting tower crane (paper Section 2).
+
+    Parameters
+    ----------
+    params
+        Structural parameters; default: derived from the embedded reference data sheet.
+    operating_point
+        Payload, hook and sling; default :class:`OperatingPoint()`.
+    kinematics
+        ``"paper"`` (eq. (2) literally, default) or ``"consistent"``.
+    dt
+        Integrator step [s].
+    damping
+        Optional (10, 10) viscous damping matrix on q_dot_m [N m s/rad, N s/m].
+    method
+        Fixed-step integrator: ``"dop853"`` (8th order, default) or ``"rk4"``.
+    """
+
+    def __init__(
+        self,
+        params: CraneParameters | None = None,
+        operating_point: OperatingPoint | None = None,
+        kinematics: str = "paper",
+        dt: float = DEFAULT_DT,
+        damping: np.ndarray | None = None,
+        method: str = DEFAULT_METHOD,
+    ) -> None:
+        if params is None:
+            from crane_env.structure import load_parameters
+
+            params = load_parameters()
+        self.params = params
+        self.op = operating_point if operating_point is not None else OperatingPoint()
+        self.kinematics = kinematics
+        self._rhs = _kernel("rhs_terms", kinematics)
+        self._full = _kernel("full_terms", kinematics)
+        self._energies = _kernel("energies", kinematics)
+        self._static = _kernel("static_terms", kinematics)
+        self._points = _kernel("points", kinematics)
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a positive number of seconds, got {dt}")
+        self.dt = float(dt)
+        if method not in TABLEAUX:
+            raise ValueError(f"method must be one of {sorted(TABLEAUX)}, got {method!r}")
+        self.method = method
+        self.tab_a, self.tab_b, _ = TABLEAUX[method]
+        self.p = pack_parameters(params, self.op)
+        self.lim = drive_limits(params)
+        self.D = np.zeros((N_M, N_M)) if damping is None else np.array(damping, dtype=float)
+        if self.D.shape != (N_M, N_M):
+            raise ValueError(f"damping must be ({N_M}, {N_M}), got {self.D.shape}")
+
+    # ------------------------------------------------------------------ states
+    def state(
+        self,
+        gamma: float = 0.0,
+        x_tr: float = 30.0,
+        l: float = 20.0,
+        q_m: Sequence[float] | None = None,
+        qd: Sequence[float] | None = None,
+    ) -> np.ndarray:
+        """A state vector (26) with drives at the given positions."""
+        x = np.zeros(N_X)
+        if q_m is not None:
+            x[:N_M] = q_m
+        x[N_M:N_Q] = (gamma, x_tr, l)
+        if qd is not None:
+            x[N_Q:] = qd
+        return x
+
+    def static_terms(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Static force dU/dq_m (10) and stiffness d(dU/dq_m)/dq (10 x 13) at ``x``."""
+        f = np.empty(N_M)
+        K = np.empty((N_M, N_Q))
+        self._static(np.ascontiguousarray(x[:N_Q], dtype=float), self.p, f, K)
+        return f, K
+
+    def rest_state(
+        self, gamma: float = 0.0, x_tr: float = 30.0, l: float = 20.0, tol: float = 1e-13
+    ) -> np.ndarray:
+        """Static equilibrium (position of rest) of eq. (38) by Newton's method."""
+        x = self.state(gamma, x_tr, l)
+        for _ in range(50):
+            f, K = self.static_terms(x)
+            Kmm = K[:, :N_M].copy()
+            if self.op.payload_mass == 0.0:
+                Kmm[8:, :] = 0.0
+                Kmm[:, 8:] = 0.0
+                Kmm[8, 8] = Kmm[9, 9] = 1.0
+                f[8:] = 0.0
+            dq = np.linalg.solve(Kmm, -f)
+            x[:N_M] += dq
+            if np.max(np.abs(dq)) < tol:
+                return x
+        raise SimulationError("rest position (38): Newton iteration did not converge")
+
+    # ---------------------------------------------------------------- dynamics
+    def mass_matrix(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """M(q) (10 x 10), B_u(q) (10 x 3), k(q, q_dot) (10) of eq. (37)."""
+        M = np.empty((N_M, N_M))
+        B = np.empty((N_M, N_A))
+        k = np.empty(N_M)
+        x = np.ascontiguousarray(x, dtype=float)
+        self._rhs(x[:N_Q], x[N_Q:], self.p, M, B, k)
+        return M, B, k
+
+    def full_terms(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Full 13 x 13 mass matrix and bias vector over q = [q_m, q_a]."""
+        Mf = np.empty((N_Q, N_Q))
+        kf = np.empty(N_Q)
+        x = np.ascontiguousarray(x, dtype=float)
+        self._full(x[:N_Q], x[N_Q:], self.p, Mf, kf)
+        return Mf, kf
+
+    def accelerations(self, x: np.ndarray, qdd_a: Sequence[float]) -> np.ndarray:
+        """q_ddot_m for drive accelerations ``qdd_a``: M^-1 (B_u q_ddot_a - k - D q_dot_m)."""
+        x = np.ascontiguousarray(x, dtype=float)
+        M = np.empty((N_M, N_M))
+        B = np.empty((N_M, N_A))
+        k = np.empty(N_M)
+        out = np.empty(N_M)
+        a = np.asarray(qdd_a, dtype=float)
+        if not _k.accel_m(self._rhs, x[:N_Q], x[N_Q:], a, self.p, self.D, M, B, k, out):
+            raise SimulationError("mass matrix is not positive definite")
+        return out
+
+    def derivative(self, x: np.ndarray, qdd_a: Sequence[float]) -> np.ndarray:
+        """dx/dt (26) for drive accelerations ``qdd_a``."""
+        dx = np.empty(N_X)
+        dx[:N_Q] = x[N_Q:]
+        dx[N_Q : N_Q + N_M] = self.accelerations(x, qdd_a)
+        dx[N_Q + N_M :] = qdd_a
+        return dx
+
+    def drive_forces(self, x: np.ndarray, qdd_a: Sequence[float]) -> np.ndarray:
+        """Generalised drive forces Q_a [N m, N, N] that impose ``qdd_a`` at state ``x``."""
+        Mf, kf = self.full_terms(x)
+        qdd = np.concatenate([self.accelerations(x, qdd_a), np.asarray(qdd_a, float)])
+        return Mf[N_M:] @ qdd + kf[N_M:]
+
+    def energy(self, x: np.ndarray) -> tuple[float, float]:
+        """Kinetic and potential energy [J] (eqs. 23-26)."""
+        x = np.ascontiguousarray(x, dtype=float)
+        T, U = self._energies(x[:N_Q], x[N_Q:], self.p)
+        return float(T), float(U)
+
+    def points(self, x: np.ndarray) -> dict[str, np.ndarray]:
+        """Newtonian positions [m] of tower top, jib root and tip, trolley, hook, payload."""
+        X = np.empty((3, len(_gk.POINT_NAMES)))
+        x = np.ascontiguousarray(x, dtype=float)
+        self._points(x[:N_Q], self.p, X)
+        c, s = np.cos(x[N_M]), np.sin(x[N_M])
+        Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        X = Rz @ X
+        return {n: X[:, i] for i, n in enumerate(_gk.POINT_NAMES)}
+
+    # ------------------------------------------------------------- integration
+    def step(
+        self, x: np.ndarray, a_cmd: Sequence[float], duration: float
+    ) -> tuple[np.ndarray, dict]:
+        """Integrate ``duration`` seconds (a whole number of steps) with constant commands.
+
+        Returns the new state (a copy) and an info dict with the mean applied
+        accelerations, the number of saturated steps and the status.
+        """
+        n = _n_steps(duration, self.dt)
+        x = np.array(x, dtype=np.float64)
+        a = np.asarray(a_cmd, dtype=np.float64)
+        _check_input(x, a)
+        a_mean = np.empty(N_A)
+        status, n_sat = _k.integrate(
+            self._rhs, x, a, self.p, self.D, self.lim, self.dt, n, a_mean, self.tab_a, self.tab_b
+        )
+        return x, {"status": _k.STATUS_TEXT[status], "applied": a_mean, "saturated_steps": n_sat}
+
+    def simulate(
+        self,
+        x0: np.ndarray,
+        profile: Callable[[float, np.ndarray], Sequence[float]] | np.ndarray,
+        t_end: float,
+        interval: float = 0.1,
+    ) -> Trajectory:
+        """Simulate with drive commands held over ``interval`` [s], recording every step.
+
+        ``profile`` is either a function ``(t, x) -> a_cmd (3)`` called at the
+        start of each interval, or an array (n_intervals, 3).
+        """
+        n_int = _n_steps(t_end, interval)
+        per = _n_steps(interval, self.dt)
+        x = np.array(x0, dtype=np.float64)
+        _check_input(x, np.zeros(3))
+        X = np.empty((n_int * per + 1, N_X))
+        A = np.empty((n_int * per, N_A))
+        X[0] = x
+        table = None if callable(profile) else np.asarray(profile, dtype=float)
+        if table is not None and table.shape != (n_int, N_A):
+            raise ValueError(f"profile array must be ({n_int}, 3), got {table.shape}")
+        status = "ok"
+        done = 0
+        for i in range(n_int):
+            a = table[i] if table is not None else np.asarray(profile(i * interval, x), float)
+            _check_input(x, a)
+            st, n = _k.integrate_record(
+                self._rhs,
+                x,
+                a,
+                self.p,
+                self.D,
+                self.lim,
+                self.dt,
+                per,
+                X[done : done + per + 1],
+                A[done : done + per],
+                self.tab_a,
+                self.tab_b,
+            )
+            done += n
+            if st != _k.OK:
+                status = _k.STATUS_TEXT[st]
+                break
+        t = np.arange(done + 1) * self.dt
+        return Trajectory(t=t, x=X[: done + 1], a=A[:done], status=status)
+
+
+def _n_steps(duration: float, dt: float) -> int:
+    n = round(duration / dt)
+    if n < 1 or abs(n * dt - duration) > 1e-9 * max(1.0, duration):
+        raise ValueError(f"duration {duration} s is not a positive multiple of the step {dt} s")
+    return int(n)
+
+
+def _check_input(x: np.ndarray, a: np.ndarray) -> None:
+    if x.shape != (N_X,):
+        raise ValueError(f"state must have shape ({N_X},), got {x.shape}")
+    if a.shape != (N_A,):
+        raise ValueError(f"drive accelerations must have shape (3,), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"drive accelerations must be finite, got {a}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError("state contains non-finite values")
+
+
+__all__ = [
+    "CraneModel", "Trajectory", "SimulationError", "pack_parameters", "jib_integrals",
+    "psi_polynomials", "drive_limits", "DEFAULT_DT", "STATE_NAMES", "N_X", "N_P",
+]  # fmt: skip
+
+
+@dataclass(frozen=True)
+class LinearModel:
+    """Linearisation (39) about a position of rest: M q_ddot + K q = B q_ddot_a.
+
+    The one linearisation shared by the modal analysis, the LQR baseline and
+    the identification tools. ``q`` are deviations of q_m from ``x0``.
+    """
+
+    x0: np.ndarray  # (26,) position of rest, eq. (38)
+    M: np.ndarray  # (10, 10) M(q0) [kg, kg m, kg m^2]
+    K: np.ndarray  # (10, 10) dk/dq_m at rest
+    K_a: np.ndarray  # (10, 3) dk/dq_a at rest (static coupling to trolley and rope)
+    B: np.ndarray  # (10, 3) B_u(q0)
+
+    def frequencies(self) -> np.ndarray:
+        """Natural frequencies [rad/s] of eq. (55), ascending."""
+        import scipy.linalg
+
+        w2 = scipy.linalg.eigh(self.K, self.M, eigvals_only=True)
+        return np.sqrt(np.clip(w2, 0.0, None))
+
+
+def _linearise(self: CraneModel, x0: np.ndarray) -> LinearModel:
+    """Linearise eq. (37) about the position of rest ``x0`` (eq. 39)."""
+    x0 = np.array(x0, dtype=float)
+    x0[N_Q:] = 0.0
+    _, K = self.static_terms(x0)
+    M, B, _ = self.mass_matrix(x0)
+    Kmm = K[:, :N_M].copy()
+    Ka = K[:, N_M:].copy()
+    if self.op.payload_mass == 0.0:
+        for i in (8, 9):
+            M[i, :] = M[:, i] = 0.0
+            Kmm[i, :] = Kmm[:, i] = 0.0
+            M[i, i] = 1.0
+            Kmm[i, i] = 1.0
+            B[i, :] = 0.0
+            Ka[i, :] = 0.0
+    return LinearModel(x0=x0, M=M, K=0.5 * (Kmm + Kmm.T), K_a=Ka, B=B)
+
+
+CraneModel.linearise = _linearise  # type: ignore[attr-defined]
+
+
+class BatchModel:
+    """N cranes, each with its own parameters and state, stepped in one compiled call.
+
+    Parameters
+    ----------
+    models
+        One :class:`CraneModel` per crane (same kinematics, step and method);
+        their parameter vectors, damping matrices and drive limits are stacked.
+    """
+
+    def __init__(self, models: Sequence[CraneModel]) -> None:
+        if not models:
+            raise ValueError("BatchModel needs at least one model")
+        first = models[0]
+        for m in models[1:]:
+            if (m.kinematics, m.dt, m.method) != (first.kinematics, first.dt, first.method):
+                raise ValueError("all models of a batch must share kinematics, dt and method")
+        self.models = list(models)
+        self.n = len(models)
+        self.dt = first.dt
+        self._rhs = first._rhs
+        self.tab_a, self.tab_b = first.tab_a, first.tab_b
+        self.P = np.ascontiguousarray(np.stack([m.p for m in models]))
+        self.D = np.ascontiguousarray(np.stack([m.D for m in models]))
+        self.lim = np.ascontiguousarray(np.stack([m.lim for m in models]))
+
+    def step(
+        self, X: np.ndarray, A: np.ndarray, duration: float, status: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Advance all states ``X`` (N, 26) in place with commands ``A`` (N, 3).
+
+        Returns ``(X, applied (N, 3), status (N,), saturated_steps (N,))``. Cranes
+        whose incoming ``status`` is non-zero are skipped.
+        """
+        n = _n_steps(duration, self.dt)
+        if X.shape != (self.n, N_X) or X.dtype != np.float64 or not X.flags.c_contiguous:
+            raise ValueError(f"X must be a C-contiguous float64 array of shape ({self.n}, {N_X})")
+        A = np.ascontiguousarray(A, dtype=np.float64)
+        if A.shape != (self.n, N_A):
+            raise ValueError(f"A must have shape ({self.n}, 3), got {A.shape}")
+        if not np.all(np.isfinite(A)):
+            raise ValueError("drive accelerations must be finite")
+        st = np.zeros(self.n, np.int64) if status is None else status
+        applied = np.zeros((self.n, N_A))
+        n_sat = np.zeros(self.n, np.int64)
+        _k.integrate_batch(
+            self._rhs,
+            X,
+            A,
+            self.P,
+            self.D,
+            self.lim,
+            self.dt,
+            n,
+            applied,
+            st,
+            n_sat,
+            self.tab_a,
+            self.tab_b,
+        )
+        return X, applied, st, n_sat
