@@ -21,6 +21,7 @@ from pathlib import Path
 import sympy as sp
 from sympy.printing.pycode import PythonCodePrinter
 
+from crane_env import coordinates
 from crane_env import derivation as der
 
 TARGET = Path(__file__).with_name("_generated_kernels.py")
@@ -160,7 +161,7 @@ def generate_variant(kinematics: str) -> str:
 def source_digest() -> str:
     """Hash of the derivation and generator sources the generated file came from."""
     h = hashlib.sha256()
-    for mod in (der.__file__, __file__):
+    for mod in (coordinates.__file__, der.__file__, __file__):
         h.update(Path(mod).read_bytes())
     return h.hexdigest()[:16]
 
@@ -180,7 +181,18 @@ def generate() -> str:
         "",
     ]
     body = [generate_variant(k) for k in der.KINEMATICS]
-    return "\n".join(head) + "\n\n" + "\n\n".join(body)
+    # one dispatcher over the variants: numba caches functions that take plain integers,
+    # not ones that take other compiled functions as arguments
+    lines = [
+        "@njit(cache=True, nogil=True)",
+        "def rhs_terms(variant, q, qd, p, M, B, k):",
+        '    """rhs_terms_<variant> by index into KINEMATICS."""',
+    ]
+    for i, kin in enumerate(der.KINEMATICS):
+        kw = "if" if i == 0 else "elif"
+        lines += [f"    {kw} variant == {i}:", f"        rhs_terms_{kin}(q, qd, p, M, B, k)"]
+    head.insert(-1, f"KINEMATICS = {der.KINEMATICS!r}")
+    return "\n".join(head) + "\n\n" + "\n\n".join(body) + "\n\n" + "\n".join(lines) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,8 +1,9 @@
 """Numeric driver, stage 3 of 3: compiled right-hand side, drive model and integrator.
 
-Everything here is ``numba.njit(cache=True)`` and takes the generated
-``rhs_terms_*`` kernel as its first argument (a numba dispatcher), so that a
-kinematics variant is compiled only when it is used.
+Everything here is ``numba.njit(cache=True)`` and takes the kinematics
+variant (an index into ``_generated_kernels.KINEMATICS``) as its first
+argument; the generated ``rhs_terms`` dispatches on it. (Passing the compiled
+kernel itself as an argument would defeat numba's on-disk cache.)
 
 State layout: ``x = [q (13), q_dot (13)]`` with ``q = [q_m (10), q_a (3)]``,
 ``q_a = [gamma, x_tr, l]`` (see :mod:`crane_env.derivation`).
@@ -23,6 +24,8 @@ import math
 
 import numpy as np
 from numba import njit
+
+from crane_env._generated_kernels import rhs_terms
 
 N_M = 10
 N_A = 3
@@ -72,14 +75,14 @@ def cholesky_solve(A, b, n):
 
 
 @njit(cache=True, nogil=True)
-def accel_m(terms, q, qd, qdd_a, p, D, M, B, k, out):
+def accel_m(variant, q, qd, qdd_a, p, D, M, B, k, out):
     """q_ddot_m = M^-1 (B_u q_ddot_a - k - D q_dot_m), eq. (37) (+ optional damping D).
 
     Zero payload mass selects the hook-only model: the lower pendulum carries
     no mass, its two rows vanish, and its angles are held (acceleration zero).
     Returns False if M is not positive definite.
     """
-    terms(q, qd, p, M, B, k)
+    rhs_terms(variant, q, qd, p, M, B, k)
     for i in range(N_M):
         s = -k[i]
         for j in range(N_A):
@@ -98,11 +101,11 @@ def accel_m(terms, q, qd, qdd_a, p, D, M, B, k, out):
 
 
 @njit(cache=True, nogil=True)
-def derivative(terms, x, a, p, D, M, B, k, qddm, dx):
+def derivative(variant, x, a, p, D, M, B, k, qddm, dx):
     """dx/dt of the state for constant drive accelerations ``a`` (3)."""
     q = x[:N_Q]
     qd = x[N_Q:]
-    ok = accel_m(terms, q, qd, a, p, D, M, B, k, qddm)
+    ok = accel_m(variant, q, qd, a, p, D, M, B, k, qddm)
     for i in range(N_Q):
         dx[i] = qd[i]
     for i in range(N_M):
@@ -159,7 +162,7 @@ def _finite_and_bounded(x):
 
 
 @njit(cache=True, nogil=True)
-def integrate(terms, x, a_cmd, p, D, lim, dt, n_steps, a_mean, tab_a, tab_b):
+def integrate(variant, x, a_cmd, p, D, lim, dt, n_steps, a_mean, tab_a, tab_b):
     """Advance ``x`` in place by ``n_steps`` fixed steps of ``dt`` with commanded ``a_cmd``.
 
     Explicit Runge-Kutta with the Butcher tableau ``(tab_a, tab_b)`` (see
@@ -190,7 +193,7 @@ def integrate(terms, x, a_cmd, p, D, lim, dt, n_steps, a_mean, tab_a, tab_b):
                 for j in range(s):
                     acc += tab_a[s, j] * K[j, i]
                 xs[i] = x[i] + dt * acc
-            ok &= derivative(terms, xs, a, p, D, M, B, k, qddm, K[s])
+            ok &= derivative(variant, xs, a, p, D, M, B, k, qddm, K[s])
         if not ok:
             return NOT_PD, n_sat
         for i in range(N_X):
@@ -204,7 +207,7 @@ def integrate(terms, x, a_cmd, p, D, lim, dt, n_steps, a_mean, tab_a, tab_b):
 
 
 @njit(cache=True, nogil=True)
-def integrate_batch(terms, X, A, P, D, lim, dt, n_steps, A_mean, status, n_sat, tab_a, tab_b):
+def integrate_batch(variant, X, A, P, D, lim, dt, n_steps, A_mean, status, n_sat, tab_a, tab_b):
     """:func:`integrate` for N cranes, each with its own state, input and parameters.
 
     Shapes: X (N, 26), A (N, 3), P (N, n_p), D (N, 10, 10), lim (N, 3, 4),
@@ -215,14 +218,14 @@ def integrate_batch(terms, X, A, P, D, lim, dt, n_steps, A_mean, status, n_sat, 
         if status[n] != OK:
             continue
         s, m = integrate(
-            terms, X[n], A[n], P[n], D[n], lim[n], dt, n_steps, A_mean[n], tab_a, tab_b
+            variant, X[n], A[n], P[n], D[n], lim[n], dt, n_steps, A_mean[n], tab_a, tab_b
         )
         status[n] = s
         n_sat[n] = m
 
 
 @njit(cache=True, nogil=True)
-def integrate_record(terms, x, a_cmd, p, D, lim, dt, n_steps, out, a_out, tab_a, tab_b):
+def integrate_record(variant, x, a_cmd, p, D, lim, dt, n_steps, out, a_out, tab_a, tab_b):
     """Like :func:`integrate` but records the state after every step.
 
     ``out`` is (n_steps + 1, 26) (row 0 = initial state), ``a_out`` (n_steps, 3)
@@ -232,7 +235,7 @@ def integrate_record(terms, x, a_cmd, p, D, lim, dt, n_steps, out, a_out, tab_a,
     for i in range(N_X):
         out[0, i] = x[i]
     for s in range(n_steps):
-        st, _ = integrate(terms, x, a_cmd, p, D, lim, dt, 1, a1, tab_a, tab_b)
+        st, _ = integrate(variant, x, a_cmd, p, D, lim, dt, 1, a1, tab_a, tab_b)
         for i in range(N_A):
             a_out[s, i] = a1[i]
         for i in range(N_X):

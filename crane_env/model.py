@@ -22,7 +22,7 @@ from numpy.polynomial import Polynomial
 
 from crane_env import _generated_kernels as _gk
 from crane_env import kernels as _k
-from crane_env.derivation import KINEMATICS, N_A, N_M, N_P, N_Q, PARAM_NAMES, Q_NAMES
+from crane_env.coordinates import KINEMATICS, N_A, N_M, N_P, N_Q, PARAM_NAMES, Q_NAMES
 from crane_env.parameters import CraneParameters, OperatingPoint
 from crane_env.tableaux import TABLEAUX
 
@@ -189,7 +189,8 @@ class CraneModel:
         self.params = params
         self.op = operating_point if operating_point is not None else OperatingPoint()
         self.kinematics = kinematics
-        self._rhs = _kernel("rhs_terms", kinematics)
+        _kernel("rhs_terms", kinematics)  # validates the name
+        self._variant = KINEMATICS.index(kinematics)  # variant index for the compiled drivers
         self._full = _kernel("full_terms", kinematics)
         self._energies = _kernel("energies", kinematics)
         self._static = _kernel("static_terms", kinematics)
@@ -258,7 +259,7 @@ class CraneModel:
         B = np.empty((N_M, N_A))
         k = np.empty(N_M)
         x = np.ascontiguousarray(x, dtype=float)
-        self._rhs(x[:N_Q], x[N_Q:], self.p, M, B, k)
+        _gk.rhs_terms(self._variant, x[:N_Q], x[N_Q:], self.p, M, B, k)
         return M, B, k
 
     def full_terms(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -277,7 +278,7 @@ class CraneModel:
         k = np.empty(N_M)
         out = np.empty(N_M)
         a = np.asarray(qdd_a, dtype=float)
-        if not _k.accel_m(self._rhs, x[:N_Q], x[N_Q:], a, self.p, self.D, M, B, k, out):
+        if not _k.accel_m(self._variant, x[:N_Q], x[N_Q:], a, self.p, self.D, M, B, k, out):
             raise SimulationError("mass matrix is not positive definite")
         return out
 
@@ -326,7 +327,17 @@ class CraneModel:
         _check_input(x, a)
         a_mean = np.empty(N_A)
         status, n_sat = _k.integrate(
-            self._rhs, x, a, self.p, self.D, self.lim, self.dt, n, a_mean, self.tab_a, self.tab_b
+            self._variant,
+            x,
+            a,
+            self.p,
+            self.D,
+            self.lim,
+            self.dt,
+            n,
+            a_mean,
+            self.tab_a,
+            self.tab_b,
         )
         return x, {"status": _k.STATUS_TEXT[status], "applied": a_mean, "saturated_steps": n_sat}
 
@@ -358,7 +369,7 @@ class CraneModel:
             a = table[i] if table is not None else np.asarray(profile(i * interval, x), float)
             _check_input(x, a)
             st, n = _k.integrate_record(
-                self._rhs,
+                self._variant,
                 x,
                 a,
                 self.p,
@@ -467,7 +478,7 @@ class BatchModel:
         self.models = list(models)
         self.n = len(models)
         self.dt = first.dt
-        self._rhs = first._rhs
+        self._variant = first._variant
         self.tab_a, self.tab_b = first.tab_a, first.tab_b
         self.P = np.ascontiguousarray(np.stack([m.p for m in models]))
         self.D = np.ascontiguousarray(np.stack([m.D for m in models]))
@@ -493,7 +504,7 @@ class BatchModel:
         applied = np.zeros((self.n, N_A))
         n_sat = np.zeros(self.n, np.int64)
         _k.integrate_batch(
-            self._rhs,
+            self._variant,
             X,
             A,
             self.P,

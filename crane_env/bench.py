@@ -1,0 +1,185 @@
+"""Benchmarks of the compiled model, side by side with the straightforward route.
+
+``crane-env bench --json`` prints one JSON object (see README, "Benchmarks"):
+
+* ``rhs_us``: one right-hand side (generated M, B_u, k + Cholesky solve), timed
+  inside compiled code; ``rhs_python_us`` the same called from Python.
+* ``step_us``: one fixed integrator step (12 right-hand sides for DOP853).
+* ``realtime_factor``: simulated seconds per wall second for one crane,
+  stepped in 0.1 s control intervals (one Python call per interval, as an env does).
+* ``batch``: the same for N cranes stepped together in one compiled call.
+* ``baseline_speedup``: wall time of ``sympy.lambdify`` (numpy, with CSE) +
+  ``scipy.integrate.solve_ivp`` (DOP853) reaching the same payload accuracy on
+  the same manoeuvre, divided by ours.
+* ``cold_start_s`` / ``warm_start_s``: a fresh process from import to the first
+  simulated interval, with an empty / a filled numba cache.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+from numba import njit
+
+from crane_env import kernels as _k
+from crane_env.model import BatchModel, CraneModel
+from crane_env.parameters import OperatingPoint
+from crane_env.reference import LambdifiedModel, solve_ivp_reference
+
+
+@njit(cache=True)
+def _repeat_rhs(variant, x, a, p, D, n):
+    M = np.empty((10, 10))
+    B = np.empty((10, 3))
+    k = np.empty(10)
+    out = np.empty(10)
+    acc = 0.0
+    for i in range(n):
+        x[0] += 1e-12 * (i & 1)  # keep the loop from being hoisted
+        _k.accel_m(variant, x[:13], x[13:], a, p, D, M, B, k, out)
+        acc += out[6]
+    return acc
+
+
+def _best(f, repeat: int = 5) -> float:
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        f()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def _manoeuvre(n: int, interval: float) -> np.ndarray:
+    t = np.arange(n) * interval
+    a = np.zeros((n, 3))
+    a[:, 0] = np.where(t < 4.0, 0.02, np.where((t >= 6) & (t < 10), -0.02, 0.0))
+    a[:, 1] = np.where(t < 2.0, 0.3, np.where((t >= 6) & (t < 8), -0.3, 0.0))
+    return a
+
+
+_START_SNIPPET = (
+    "import time; t0 = time.perf_counter();"
+    "from crane_env.model import CraneModel;"
+    "m = CraneModel(); x = m.rest_state(); m.step(x, [0.01, 0.1, 0.0], 0.1);"
+    "print(time.perf_counter() - t0)"
+)
+
+
+def _start_time(cache_dir: str) -> float:
+    env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
+    out = subprocess.run(
+        [sys.executable, "-c", _START_SNIPPET], env=env, capture_output=True, text=True, check=True
+    )
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def run(quick: bool = False, starts: bool = True) -> dict:
+    """Run all benchmarks and return the figures (see module docstring)."""
+    model = CraneModel(operating_point=OperatingPoint(600.0, 150.0, 2.0))
+    x0 = model.rest_state(x_tr=30.0, l=20.0)
+    a = np.array([0.01, 0.1, 0.0])
+    res: dict = {"dt": model.dt, "method": model.method}
+
+    n_rhs = 20_000 if quick else 200_000
+    xw = x0.copy()
+    _repeat_rhs(model._variant, xw, a, model.p, model.D, 10)
+    res["rhs_us"] = (
+        _best(lambda: _repeat_rhs(model._variant, xw, a, model.p, model.D, n_rhs)) / n_rhs * 1e6
+    )
+    model.accelerations(x0, a)
+    n_py = 2000
+    res["rhs_python_us"] = (
+        _best(lambda: [model.accelerations(x0, a) for _ in range(n_py)]) / n_py * 1e6
+    )
+
+    n_steps = 2000 if quick else 20_000
+    model.step(x0, a, model.dt)
+    res["step_us"] = _best(lambda: model.step(x0, a, n_steps * model.dt), 3) / n_steps * 1e6
+
+    sim_s = 10.0 if quick else 60.0
+    n_int = round(sim_s / 0.1)
+
+    def one_crane():
+        x = x0.copy()
+        for _ in range(n_int):
+            x, _ = model.step(x, a, 0.1)
+
+    res["realtime_factor"] = sim_s / _best(one_crane, 3)
+
+    res["batch"] = []
+    for n in (16, 256):
+        rng = np.random.default_rng(0)
+        models = [
+            CraneModel(model.params, OperatingPoint(rng.uniform(100, 1200), 150.0, 2.0))
+            for _ in range(n)
+        ]
+        batch = BatchModel(models)
+        X0 = np.stack([m.rest_state(x_tr=30.0, l=20.0) for m in models])
+        A = np.tile(a, (n, 1))
+        batch.step(X0.copy(), A, 0.1)
+        n_b = max(5, round((2.0 if quick else 10.0) / 0.1 * 16 / n))
+
+        def run_batch(batch=batch, X0=X0, A=A, n_b=n_b):
+            X = X0.copy()
+            for _ in range(n_b):
+                batch.step(X, A, 0.1)
+
+        wall = _best(run_batch, 3)
+        res["batch"].append({"n": n, "realtime_factor": n * n_b * 0.1 / wall})
+
+    # straightforward route at the same payload accuracy
+    interval = 0.5
+    t_cmp = 10.0
+    table = _manoeuvre(round(t_cmp / interval), interval)
+    _, x_ref = solve_ivp_reference(model, x0, table, interval, rtol=1e-12, atol=1e-13)
+
+    def payload(X):
+        return np.array([model.points(x)["payload"] for x in X])
+
+    p_ref = payload(x_ref)
+    tr = model.simulate(x0, table, t_cmp, interval)
+    per = round(interval / model.dt)
+    err_ours = float(np.max(np.linalg.norm(payload(tr.x[::per]) - p_ref, axis=1)))
+    target = max(err_ours, 1e-6)  # [m]
+    wall_ours = _best(lambda: model.simulate(x0, table, t_cmp, interval), 3)
+    lam = LambdifiedModel(model, cse=True)
+    lam.derivative(x0, table[0])
+    for rtol in (1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11):
+        t0 = time.perf_counter()
+        _, x_b = lam.simulate(x0, table, interval, rtol=rtol, atol=rtol * 1e-2)
+        wall_b = time.perf_counter() - t0
+        err_b = float(np.max(np.linalg.norm(payload(x_b) - p_ref, axis=1)))
+        if err_b <= target:
+            break
+    res["baseline"] = {
+        "route": "sympy.lambdify(numpy, cse=True) + scipy solve_ivp DOP853",
+        "rtol": rtol,
+        "payload_error_m": err_b,
+        "wall_s": wall_b,
+        "realtime_factor": t_cmp / wall_b,
+    }
+    res["payload_error_m"] = err_ours
+    res["baseline_speedup"] = wall_b / wall_ours
+    if starts:
+        with tempfile.TemporaryDirectory() as d:
+            res["cold_start_s"] = _start_time(d)
+            res["warm_start_s"] = _start_time(d)
+    return res
+
+
+def main(quick: bool = False, as_json: bool = True) -> int:
+    """Print the benchmark figures."""
+    res = run(quick=quick)
+    if as_json:
+        print(json.dumps(res, indent=2, allow_nan=False))
+    else:
+        for k, v in res.items():
+            print(f"{k:>18}: {v}")
+    return 0
