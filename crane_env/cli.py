@@ -236,7 +236,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 #: Modules that add subcommands through ``register(subparsers)``.
-_EXTRA_COMMANDS: tuple[str, ...] = ()
+_EXTRA_COMMANDS: tuple[str, ...] = ("crane_env.modal_cli",)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -155,6 +155,16 @@ def generate_variant(kinematics: str) -> str:
             + " relative to the slewing axis, in the rotating frame's axes [m].",
         )
     )
+    out.append(
+        _function(
+            "sensors" + sfx,
+            ["q", "qd", "qdd", "p", "s", "out"],
+            [(d.q, "q"), (d.qd, "qd"), (d.qdd, "qdd"), (d.p, "p"), (d.sensor_pos, "s")],
+            [(f"out[{i}]", e) for i, e in enumerate(d.sensors)],
+            "IMU signals at s = [s_jib, s_tower]: jib gyro, jib specific force, tower gyro, "
+            "tower specific force, each in the sensor's own axes [rad/s, m/s^2].",
+        )
+    )
     return "\n\n".join(out)
 
 
@@ -206,7 +216,9 @@ def main(argv: list[str] | None = None) -> int:
         ok = args.out.exists() and args.out.read_text() == text
         print("up to date" if ok else f"{args.out} is stale: run `{COMMAND}`")
         return 0 if ok else 1
-    args.out.write_text(text)
+    tmp = args.out.with_suffix(".py.tmp")
+    tmp.write_text(text)
+    tmp.replace(args.out)  # atomic: importers never see a half-written module
     print(f"wrote {args.out} ({len(text.splitlines())} lines)")
     return 0
 

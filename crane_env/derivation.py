@@ -119,6 +119,9 @@ class Derivation:
     K_static: sp.Matrix  # d(dU/dq_m)/dq, 10 x 13: the stiffness of eq. (39)
     points: sp.Matrix  # Newtonian positions of named points, 3 x n (before R_z(gamma))
     point_names: tuple[str, ...]
+    qdd: list[sp.Symbol]  # accelerations (inputs of the sensor model)
+    sensor_pos: list[sp.Symbol]  # [s_jib along the jib from its root, s_tower from the foot] [m]
+    sensors: sp.Matrix  # 12: jib gyro (3), jib specific force (3), tower gyro (3), tower force (3)
 
 
 def derive(kinematics: str = "paper") -> Derivation:
@@ -262,7 +265,34 @@ def derive(kinematics: str = "paper") -> Derivation:
         + sp.Matrix([0, 0, P["h_tl"]])
     )
     pts = sp.Matrix.hstack(*(v + offset for v in (r_top, root, jib_tip, r_tr, r_h, r_pl)))
-    return Derivation(q, qd, p, M, k, T, U, K_static, pts, POINT_NAMES)
+
+    # --- IMUs: angular rate and specific force in the sensor's own axes ---
+    qdd = list(sp.symbols([n + "_dd" for n in Q_NAMES], real=True))
+    qddv = sp.Matrix(qdd)
+    s_jib, s_tower = sp.symbols("s_jib s_tower", real=True)
+    xi_s = s_jib / P["l_j"]
+    psi1_s = psi1.subs(x_tr, xi_s * P["l_j"])
+    psi2_s = psi2.subs(x_tr, xi_s * P["l_j"])
+    slope = sp.diff(psi1_s, s_jib) * q1 + sp.diff(psi2_s, s_jib) * q2  # v'(s): local bending
+    jib_sensor = jib + [("z", slope)]
+    r_js = root + s_jib * d_axis + (psi1_s * q1 + psi2_s * q2) * d_lat
+    tower_sensor = tower_u
+    r_ts = R_at * (
+        chain_matrix([("z", nu_z), ("y", nu_y), ("x", nu_x)])
+        * sp.Matrix([0, 0, s_tower - P["h_tl"]])
+        + sp.Matrix([0, 0, P["h_tl"]])
+    )
+    sensors = []
+    for chain, r in ((jib_sensor, r_js), (tower_sensor, r_ts)):
+        R_b = chain_matrix(chain)
+        gyro = R_b.T * ez * gamma_d + chain_body_rate(chain, rates)
+        J, a_b = point_jac(r)
+        acc = R_b.T * (J * qddv + a_b + sp.Matrix([0, 0, g]))  # specific force = a - g_vec
+        sensors += list(gyro) + list(acc)
+    return Derivation(
+        q, qd, p, M, k, T, U, K_static, pts, POINT_NAMES, qdd, [s_jib, s_tower],
+        sp.Matrix(sensors),
+    )
 
 
 def _psi_tip(P: dict, i: int) -> sp.Expr:

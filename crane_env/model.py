@@ -195,6 +195,7 @@ class CraneModel:
         self._energies = _kernel("energies", kinematics)
         self._static = _kernel("static_terms", kinematics)
         self._points = _kernel("points", kinematics)
+        self._sensors = _kernel("sensors", kinematics)
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number of seconds, got {dt}")
         self.dt = float(dt)
@@ -311,6 +312,53 @@ class CraneModel:
         Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         X = Rz @ X
         return {n: X[:, i] for i, n in enumerate(_gk.POINT_NAMES)}
+
+    def sensors(
+        self,
+        x: np.ndarray,
+        qdd_a: Sequence[float] = (0.0, 0.0, 0.0),
+        s_jib: float | None = None,
+        s_tower: float | None = None,
+    ) -> dict[str, np.ndarray]:
+        """IMU signals in each sensor's own axes (x along the jib / z along the tower).
+
+        Parameters
+        ----------
+        x
+            State (26).
+        qdd_a
+            Drive accelerations at this instant (the specific force depends on q_ddot).
+        s_jib
+            Jib IMU position from the jib root [m] (default: the jib tip).
+        s_tower
+            Tower IMU position from the tower foot [m] (default: the tower top); must
+            lie on the upper, elastic tower part (``>= h_tl``).
+
+        Returns
+        -------
+        dict
+            ``jib_gyro``, ``jib_acc``, ``tower_gyro``, ``tower_acc`` (3 each) [rad/s, m/s^2];
+            ``*_acc`` is the specific force (acceleration minus gravity).
+        """
+        p = self.params
+        s_jib = p.l_j if s_jib is None else float(s_jib)
+        s_tower = p.h_tl + p.h_tu if s_tower is None else float(s_tower)
+        if not 0.0 <= s_jib <= p.l_j:
+            raise ValueError(f"jib IMU position {s_jib} m is outside the jib [0, {p.l_j}] m")
+        if not p.h_tl <= s_tower <= p.h_tl + p.h_tu:
+            raise ValueError(
+                f"tower IMU position {s_tower} m must lie on the elastic upper tower part "
+                f"[{p.h_tl}, {p.h_tl + p.h_tu}] m"
+            )
+        x = np.ascontiguousarray(x, dtype=float)
+        a = np.asarray(qdd_a, dtype=float)
+        qdd = np.concatenate([self.accelerations(x, a), a])
+        out = np.empty(12)
+        self._sensors(x[:N_Q], x[N_Q:], qdd, self.p, np.array([s_jib, s_tower]), out)
+        return {
+            "jib_gyro": out[0:3], "jib_acc": out[3:6], "tower_gyro": out[6:9],
+            "tower_acc": out[9:12],
+        }  # fmt: skip
 
     # ------------------------------------------------------------- integration
     def step(

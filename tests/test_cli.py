@@ -26,7 +26,7 @@ def test_trapezoid_arrives_at_rest_within_limits(d, v, a):
     assert speed[-1] == pytest.approx(0.0, abs=1e-12)
     assert np.max(np.abs(acc)) <= a * (1 + 1e-12)
     assert np.max(np.abs(speed)) <= v * (1 + 1e-12)
-    # time-optimal up to the grid: at most two intervals per phase longer than the continuous optimum
+    # time-optimal up to the grid: at most a few intervals longer than the continuous optimum
     t_opt = 2 * math.sqrt(abs(d) / a) if abs(d) < v * v / a else abs(d) / v + v / a
     assert len(acc) * dt <= t_opt + 3 * dt
 

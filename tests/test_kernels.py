@@ -142,3 +142,42 @@ def test_points_are_consistent_with_kinematics(model, params):
     assert np.arctan2(d[1], d[0]) == pytest.approx(0.7, abs=1e-12)
     tip = pts["jib_tip"]
     assert np.linalg.norm(tip - root) == pytest.approx(params.l_j, rel=1e-12)
+
+
+def test_imu_signals_against_finite_differences(params):
+    """IMU at the trolley position / tower top: |specific force| = |a - g| from positions.
+
+    The jib IMU placed at the (fixed) trolley position and the tower IMU at the
+    tower top coincide with points whose positions the model reports; their
+    accelerations from central differences of a finely integrated trajectory
+    (h = 0.2 ms: truncation h^2/12 w^4 A ~ 1e-5 m/s^2 for the stiffest mode, w = 119 rad/s,
+    at amplitudes A ~ 1e-5 m) must match the sensor model to 1e-5.
+    """
+    h = 2e-4
+    model = CraneModel(params, OperatingPoint(800.0, 150.0, 2.0), dt=h)
+    x = model.rest_state(x_tr=25.0, l=10.0)
+    rng = np.random.default_rng(7)
+    x[:10] += rng.normal(size=10) * [1e-5, 1e-5, 1e-5, 2e-5, 2e-4, 5e-5, 0.05, 0.05, 0.05, 0.05]
+    x[23] = 0.05  # slewing at 0.05 rad/s
+    a = np.array([0.01, 0.0, 0.0])
+    tr = model.simulate(x, np.tile(a, (3, 1)), 3 * h, interval=h)
+    pts = [model.points(xx) for xx in tr.x]
+    sig = model.sensors(tr.x[1], a, s_jib=25.0)
+    g = np.array([0.0, 0.0, params.g])
+    for name, key in (("trolley", "jib_acc"), ("tower_top", "tower_acc")):
+        acc = (pts[2][name] - 2 * pts[1][name] + pts[0][name]) / h**2
+        assert np.linalg.norm(sig[key]) == pytest.approx(np.linalg.norm(acc + g), rel=1e-5)
+    # at rest: specific force is g straight up; gyro zero
+    rest = model.rest_state(x_tr=25.0, l=10.0)
+    s0 = model.sensors(rest)
+    for key in ("jib_acc", "tower_acc"):
+        assert np.linalg.norm(s0[key]) == pytest.approx(params.g, rel=1e-12)
+    np.testing.assert_allclose(s0["jib_gyro"], 0.0, atol=1e-15)
+    # pure slewing of the undeformed crane: |gyro| = gamma_dot
+    y = model.state(x_tr=25.0, l=10.0)
+    y[23] = 0.07
+    s1 = model.sensors(y)
+    assert np.linalg.norm(s1["jib_gyro"]) == pytest.approx(0.07, rel=1e-12)
+    assert np.linalg.norm(s1["tower_gyro"]) == pytest.approx(0.07, rel=1e-12)
+    with pytest.raises(ValueError, match="tower IMU"):
+        model.sensors(y, s_tower=1.0)
