@@ -11,10 +11,37 @@ Main entry points:
 * :func:`crane_env.structure.load_parameters`: data sheet -> model parameters.
 * :class:`crane_env.model.CraneModel`: compiled simulation of one crane;
   :class:`crane_env.model.BatchModel` for N cranes in one call.
+* :mod:`crane_env.modal`: modal analysis (paper Section 4).
+* ``gymnasium.make("crane_env/CraneTransport-v0")`` and
+  ``"crane_env/CraneSwayDamping-v0"``: the environments (:mod:`crane_env.envs`).
 """
 
 from crane_env.parameters import CraneParameters, DriveLimits, OperatingPoint
 
 __version__ = "0.1.0"
 
-__all__ = ["CraneParameters", "DriveLimits", "OperatingPoint", "__version__"]
+#: Registered Gymnasium ids (``gymnasium.make(id)`` after ``import crane_env``).
+ENV_IDS = ("crane_env/CraneTransport-v0", "crane_env/CraneSwayDamping-v0")
+MAX_EPISODE_STEPS = {"crane_env/CraneTransport-v0": 1200, "crane_env/CraneSwayDamping-v0": 600}
+
+
+def _register_envs() -> None:
+    """Register the envs by entry-point strings (no heavy imports here)."""
+    from gymnasium.envs.registration import register, registry
+
+    names = {"CraneTransport": "CraneTransport", "CraneSwayDamping": "CraneSwayDamping"}
+    for env_id in ENV_IDS:
+        if env_id in registry:
+            continue
+        name = names[env_id.split("/")[1].split("-")[0]]
+        register(
+            id=env_id,
+            entry_point=f"crane_env.envs.crane:{name}Env",
+            vector_entry_point=f"crane_env.envs.vector:{name}VectorEnv",
+            max_episode_steps=MAX_EPISODE_STEPS[env_id],
+        )
+
+
+_register_envs()
+
+__all__ = ["CraneParameters", "DriveLimits", "OperatingPoint", "ENV_IDS", "__version__"]

@@ -193,16 +193,24 @@ def generate() -> str:
     body = [generate_variant(k) for k in der.KINEMATICS]
     # one dispatcher over the variants: numba caches functions that take plain integers,
     # not ones that take other compiled functions as arguments
-    lines = [
-        "@njit(cache=True, nogil=True)",
-        "def rhs_terms(variant, q, qd, p, M, B, k):",
-        '    """rhs_terms_<variant> by index into KINEMATICS."""',
-    ]
-    for i, kin in enumerate(der.KINEMATICS):
-        kw = "if" if i == 0 else "elif"
-        lines += [f"    {kw} variant == {i}:", f"        rhs_terms_{kin}(q, qd, p, M, B, k)"]
+    lines = []
+    for name, args in (
+        ("rhs_terms", "q, qd, p, M, B, k"),
+        ("points", "q, p, X"),
+        ("sensors", "q, qd, qdd, p, s, out"),
+    ):
+        lines += [
+            "@njit(cache=True, nogil=True)",
+            f"def {name}(variant, {args}):",
+            f'    """{name}_<variant> by index into KINEMATICS."""',
+        ]
+        for i, kin in enumerate(der.KINEMATICS):
+            kw = "if" if i == 0 else "elif"
+            lines += [f"    {kw} variant == {i}:", f"        {name}_{kin}({args})"]
+        lines += ["", ""]
     head.insert(-1, f"KINEMATICS = {der.KINEMATICS!r}")
-    return "\n".join(head) + "\n\n" + "\n\n".join(body) + "\n\n" + "\n".join(lines) + "\n"
+    tail = "\n".join(lines).rstrip() + "\n"
+    return "\n".join(head) + "\n\n" + "\n\n".join(body) + "\n\n" + tail
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -25,7 +25,7 @@ import math
 import numpy as np
 from numba import njit
 
-from crane_env._generated_kernels import rhs_terms
+from crane_env._generated_kernels import points, rhs_terms, sensors
 
 N_M = 10
 N_A = 3
@@ -243,3 +243,23 @@ def integrate_record(variant, x, a_cmd, p, D, lim, dt, n_steps, out, a_out, tab_
         if st != OK:
             return st, s + 1
     return OK, n_steps
+
+
+@njit(cache=True, nogil=True)
+def observe_batch(variant, X, P, S, PTS, SENS):
+    """Newtonian points (N, 3, 6) and IMU rates / specific forces (N, 12) of N cranes.
+
+    ``S`` (N, 2) holds the IMU positions [s_jib, s_tower] [m]. The specific force
+    is evaluated with q_ddot = 0 (only the gyro channels are meaningful here).
+    """
+    qdd = np.zeros(N_Q)
+    for n in range(X.shape[0]):
+        points(variant, X[n, :N_Q], P[n], PTS[n])
+        c = math.cos(X[n, N_M])  # points are in the rotating frame's axes: turn by gamma
+        s = math.sin(X[n, N_M])
+        for j in range(PTS.shape[2]):
+            px = PTS[n, 0, j]
+            py = PTS[n, 1, j]
+            PTS[n, 0, j] = c * px - s * py
+            PTS[n, 1, j] = s * px + c * py
+        sensors(variant, X[n, :N_Q], X[n, N_Q:], qdd, P[n], S[n], SENS[n])

@@ -857,6 +857,7 @@ def bench_sweep(n: int = 1000, params: CraneParameters | None = None, repeat: in
 #: (about 1.5e-3 on the reference crane).
 INTERPOLATION_TOLERANCE = 5e-3
 
+
 @numba.njit(cache=True)
 def _cell(nodes: np.ndarray, v: float) -> tuple[int, float]:
     n = nodes.size
@@ -947,6 +948,9 @@ class ModalEnergy:
         Grid nodes.
     model
         Optional model to use (else built from ``params`` and ``operating_point``).
+    trolley_range, rope_range
+        Grid ranges [m] (default: the whole trolley travel and hoist range). An env
+        episode that only visits part of the range gets a finer basis for the same cost.
     """
 
     def __init__(
@@ -956,6 +960,8 @@ class ModalEnergy:
         n_trolley: int = 24,
         n_rope: int = 32,
         model: CraneModel | None = None,
+        trolley_range: tuple[float, float] | None = None,
+        rope_range: tuple[float, float] | None = None,
     ) -> None:
         if model is None:
             model = CraneModel(params, operating_point)
@@ -963,8 +969,16 @@ class ModalEnergy:
         self.params = model.params
         self.op = model.op
         p = self.params
-        self.xs = np.linspace(p.trolley.min_position, p.trolley.max_position, n_trolley)
-        self.ls = np.geomspace(p.hoist.min_position, p.hoist.max_position, n_rope)
+        xr = (
+            (p.trolley.min_position, p.trolley.max_position)
+            if trolley_range is None
+            else trolley_range
+        )
+        lr = (p.hoist.min_position, p.hoist.max_position) if rope_range is None else rope_range
+        if not (xr[0] < xr[1] and lr[0] < lr[1]):
+            raise ValueError(f"ModalEnergy needs increasing ranges, got {xr} and {lr}")
+        self.xs = np.linspace(xr[0], xr[1], n_trolley)
+        self.ls = np.geomspace(lr[0], lr[1], n_rope)
         n = len(active_dofs(model))
         self.n_modes = n
         Q0 = np.zeros((n_trolley, n_rope, N_M))

@@ -356,9 +356,11 @@ class CraneModel:
         out = np.empty(12)
         self._sensors(x[:N_Q], x[N_Q:], qdd, self.p, np.array([s_jib, s_tower]), out)
         return {
-            "jib_gyro": out[0:3], "jib_acc": out[3:6], "tower_gyro": out[6:9],
+            "jib_gyro": out[0:3],
+            "jib_acc": out[3:6],
+            "tower_gyro": out[6:9],
             "tower_acc": out[9:12],
-        }  # fmt: skip
+        }
 
     # ------------------------------------------------------------- integration
     def step(
@@ -388,6 +390,30 @@ class CraneModel:
             self.tab_b,
         )
         return x, {"status": _k.STATUS_TEXT[status], "applied": a_mean, "saturated_steps": n_sat}
+
+    def advance(
+        self, x: np.ndarray, a_cmd: np.ndarray, n_steps: int
+    ) -> tuple[int, int, np.ndarray]:
+        """Low-level :meth:`step`: advance ``x`` (float64, C-contiguous) in place.
+
+        No input checks. Returns ``(status code, saturated steps, mean applied
+        accelerations)``; status codes in :data:`crane_env.kernels.STATUS_TEXT`.
+        """
+        a_mean = np.empty(N_A)
+        status, n_sat = _k.integrate(
+            self._variant,
+            x,
+            a_cmd,
+            self.p,
+            self.D,
+            self.lim,
+            self.dt,
+            n_steps,
+            a_mean,
+            self.tab_a,
+            self.tab_b,
+        )
+        return status, n_sat, a_mean
 
     def simulate(
         self,
@@ -457,9 +483,18 @@ def _check_input(x: np.ndarray, a: np.ndarray) -> None:
 
 
 __all__ = [
-    "CraneModel", "Trajectory", "SimulationError", "pack_parameters", "jib_integrals",
-    "psi_polynomials", "drive_limits", "DEFAULT_DT", "STATE_NAMES", "N_X", "N_P",
-]  # fmt: skip
+    "CraneModel",
+    "Trajectory",
+    "SimulationError",
+    "pack_parameters",
+    "jib_integrals",
+    "psi_polynomials",
+    "drive_limits",
+    "DEFAULT_DT",
+    "STATE_NAMES",
+    "N_X",
+    "N_P",
+]
 
 
 @dataclass(frozen=True)
@@ -531,6 +566,19 @@ class BatchModel:
         self.P = np.ascontiguousarray(np.stack([m.p for m in models]))
         self.D = np.ascontiguousarray(np.stack([m.D for m in models]))
         self.lim = np.ascontiguousarray(np.stack([m.lim for m in models]))
+
+    def set_model(self, i: int, model: CraneModel) -> None:
+        """Replace crane ``i`` (new parameters, operating point, damping or limits)."""
+        if (model.kinematics, model.dt, model.method) != (
+            self.models[0].kinematics,
+            self.dt,
+            self.models[0].method,
+        ):
+            raise ValueError("all models of a batch must share kinematics, dt and method")
+        self.models[i] = model
+        self.P[i] = model.p
+        self.D[i] = model.D
+        self.lim[i] = model.lim
 
     def step(
         self, X: np.ndarray, A: np.ndarray, duration: float, status: np.ndarray | None = None

@@ -1,0 +1,468 @@
+"""Task logic shared by the single and the vector environments.
+
+Nothing here knows Gymnasium: :class:`TaskCore` draws an episode from a
+random generator, builds its crane model and modal-energy basis, turns a
+state into an observation and computes reward and termination. The single
+env (:mod:`crane_env.envs.crane`) and the vector env
+(:mod:`crane_env.envs.vector`) call the same functions, so that a vector env
+steps exactly like N single envs with the same seeds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from crane_env import kernels as _k
+from crane_env.envs import randomization as rnd
+from crane_env.modal import ModalEnergy
+from crane_env.model import CraneModel
+from crane_env.parameters import CraneParameters, OperatingPoint
+
+TASKS = ("transport", "sway_damping")
+
+#: Default observation: (name, unit, low, high). See the env docstrings.
+OBS_FIELDS: tuple[tuple[str, str, float, float], ...] = (
+    ("gamma_error", "rad", -math.pi, math.pi),
+    ("gamma_dot", "rad/s", -0.5, 0.5),
+    ("x_tr", "m", 0.0, 50.0),
+    ("x_tr_error", "m", -50.0, 50.0),
+    ("x_tr_dot", "m/s", -5.0, 5.0),
+    ("l", "m", 0.0, 50.0),
+    ("l_error", "m", -50.0, 50.0),
+    ("l_dot", "m/s", -5.0, 5.0),
+    ("phi_x", "rad", -1.0, 1.0),
+    ("phi_y", "rad", -1.0, 1.0),
+    ("phi_x_dot", "rad/s", -5.0, 5.0),
+    ("phi_y_dot", "rad/s", -5.0, 5.0),
+    ("jib_gyro_x", "rad/s", -1.0, 1.0),
+    ("jib_gyro_y", "rad/s", -1.0, 1.0),
+    ("jib_gyro_z", "rad/s", -1.0, 1.0),
+    ("tower_gyro_x", "rad/s", -1.0, 1.0),
+    ("tower_gyro_y", "rad/s", -1.0, 1.0),
+    ("tower_gyro_z", "rad/s", -1.0, 1.0),
+    ("payload_mass", "kg", 0.0, 10000.0),
+    ("last_action_slew", "-", -1.0, 1.0),
+    ("last_action_trolley", "-", -1.0, 1.0),
+    ("last_action_hoist", "-", -1.0, 1.0),
+)
+#: Extra fields of the ``full_state`` observation (after the 26-state, gamma as error).
+FULL_EXTRA = (
+    ("gamma_target", "rad", -10 * math.pi, 10 * math.pi),
+    ("x_tr_target", "m", 0.0, 50.0),
+    ("l_target", "m", 0.0, 50.0),
+    ("payload_mass", "kg", 0.0, 10000.0),
+    ("hook_mass", "kg", 0.0, 1000.0),
+    ("sling_length", "m", 0.0, 10.0),
+)
+_STATE_BOUND = np.array(
+    [0.5, 0.5, 0.5, 0.5, 5.0, 5.0, 1.5, 1.5, 1.5, 1.5, math.pi, 50.0, 50.0]
+    + [5.0] * 10
+    + [0.5, 5.0, 5.0]
+)
+
+#: Default sensor noise (standard deviations) when ``sensor_noise=True``.
+DEFAULT_NOISE = {
+    "encoder": 1e-4,  # drive positions [rad or m]
+    "speed": 1e-3,  # drive speeds [rad/s or m/s]
+    "rope_angle": 2e-3,  # rope angle sensor [rad]
+    "rope_rate": 5e-3,  # its rates [rad/s]
+    "gyro": 2e-4,  # IMU angular rates [rad/s]
+    "load_cell": 20.0,  # payload mass [kg]
+}
+
+DEFAULT_WEIGHTS = {
+    "transport": {
+        "progress": 1.0,  # per metre of payload approach to the target
+        "time": 0.2,  # per second
+        "pendulum": 2.0,  # per second at 1 m equivalent sway amplitude (squared)
+        "structural": 0.5,  # per second at 100 J structural energy
+        "action": 0.01,  # per second at full drive effort (squared)
+        "action_rate": 0.05,  # per second at a full-scale change per step (squared)
+        "success": 10.0,  # once, on arrival
+    },
+    "sway_damping": {
+        "progress": 0.0,
+        "time": 0.0,
+        "pendulum": 10.0,
+        "structural": 2.0,
+        "setpoint": 0.5,  # per second at 1 m payload distance from the set point (squared)
+        "action": 0.01,
+        "action_rate": 0.05,
+        "success": 0.0,
+    },
+}
+
+
+@dataclass
+class Episode:
+    """One episode of one sub-environment."""
+
+    drawn: dict[str, float]  # randomised values (SI)
+    params: CraneParameters
+    op: OperatingPoint
+    model: CraneModel
+    energy: ModalEnergy
+    target: np.ndarray  # (3,) gamma, x_tr, l [rad, m, m]
+    target_point: np.ndarray  # (3,) payload target in the Newtonian frame [m]
+    x: np.ndarray  # (26,) state
+    steps: int = 0
+    hold: float = 0.0  # [s] time the arrival condition has held
+    last_action: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    distance: float = 0.0  # [m] payload to target at the previous step
+    sway_scale: float = 1.0  # [J per m^2] energy of 1 m equivalent sway
+    done_reason: str = ""
+
+
+class TaskCore:
+    """Configuration and logic of one task (see the env docstrings for the meaning)."""
+
+    def __init__(
+        self,
+        task: str = "transport",
+        params: CraneParameters | None = None,
+        randomization: str | dict = "train",
+        control_period: float = 0.1,
+        reward_weights: dict[str, float] | None = None,
+        full_state: bool = False,
+        sensor_noise: bool | dict[str, float] = False,
+        imu_positions: tuple[float, float] | None = None,
+        position_tolerance: float = 0.3,
+        sway_tolerance: float = 0.1,
+        hold_time: float = 3.0,
+        dt: float | None = None,
+    ) -> None:
+        if task not in TASKS:
+            raise ValueError(f"task must be one of {TASKS}, got {task!r}")
+        if params is None:
+            from crane_env.structure import load_parameters
+
+            params = load_parameters()
+        self.task = task
+        self.params = params
+        self.randomization = rnd.resolve(task, randomization)
+        if not (math.isfinite(control_period) and control_period > 0):
+            raise ValueError(
+                f"control_period must be a positive number of seconds, got {control_period}"
+            )
+        self.control_period = float(control_period)
+        self.dt = dt
+        base = DEFAULT_WEIGHTS[task]
+        unknown = set(reward_weights or {}) - set(base)
+        if unknown:
+            raise ValueError(f"unknown reward weight(s) {sorted(unknown)}; known: {sorted(base)}")
+        self.weights = {**base, **(reward_weights or {})}
+        self.full_state = bool(full_state)
+        if sensor_noise is True:
+            self.noise = dict(DEFAULT_NOISE)
+        elif not sensor_noise:
+            self.noise = None
+        else:
+            unknown = set(sensor_noise) - set(DEFAULT_NOISE)
+            if unknown:
+                raise ValueError(
+                    f"unknown sensor_noise key(s) {sorted(unknown)}; known: {sorted(DEFAULT_NOISE)}"
+                )
+            self.noise = {**{k: 0.0 for k in DEFAULT_NOISE}, **sensor_noise}
+        self.imu = np.array(
+            imu_positions if imu_positions is not None else (params.l_j, params.h_tl + params.h_tu),
+            float,
+        )
+        self.tol_pos = float(position_tolerance)
+        self.tol_sway = float(sway_tolerance)
+        self.hold_time = float(hold_time)
+        self.a_max = np.array(
+            [
+                params.slewing.max_acceleration,
+                params.trolley.max_acceleration,
+                params.hoist.max_acceleration,
+            ]
+        )
+        fields = OBS_FIELDS
+        if self.full_state:
+            from crane_env.model import STATE_NAMES
+
+            units = ["rad"] * 4 + ["m"] * 2 + ["rad"] * 4 + ["rad", "m", "m"]
+            units += [u + "/s" for u in units]
+            fields = (
+                tuple(
+                    (("gamma_error" if n == "gamma" else n), u, -b, b)
+                    for n, u, b in zip(STATE_NAMES, units, _STATE_BOUND, strict=True)
+                )
+                + FULL_EXTRA
+            )
+        self.obs_fields = fields
+        self.obs_low = np.array([f[2] for f in fields], dtype=np.float32)
+        self.obs_high = np.array([f[3] for f in fields], dtype=np.float32)
+
+    # ------------------------------------------------------------------ draws
+    def _draw(
+        self, rng: np.random.Generator, key: str, spec: Any, cap: float | None = None
+    ) -> float:
+        if isinstance(spec, dict):
+            hi = cap if spec["high"] == "load_chart" else spec["high"]
+            lo = min(spec["low"], hi)
+            return float(rng.uniform(lo, hi))
+        return float(spec)
+
+    def new_episode(self, rng: np.random.Generator, options: dict | None = None) -> Episode:
+        """Draw an episode (all draws from ``rng``, in a fixed order) and build its model."""
+        table = dict(self.randomization)
+        for key, spec in (options or {}).items():
+            if key not in table:
+                raise ValueError(f"unknown reset option {key!r}; known: {sorted(table)}")
+            table[key] = rnd.validate_spec(key, spec)
+        p = self.params
+        tr_lo, tr_hi = p.trolley.min_position, p.trolley.max_position
+        l_lo, l_hi = p.hoist.min_position, p.hoist.max_position
+        d: dict[str, float] = {}
+        order = [k for k in table if k != "payload_mass"]
+        for key in order:
+            d[key] = self._draw(rng, key, table[key])
+        x_start = float(np.clip(d["trolley_start"], tr_lo, tr_hi))
+        x_target = float(np.clip(d.get("trolley_target", x_start), tr_lo, tr_hi))
+        cap = min(p.max_payload(x_start), p.max_payload(x_target))
+        d["payload_mass"] = self._draw(rng, "payload_mass", table["payload_mass"], cap)
+        if d["payload_mass"] > cap + 1e-9:
+            raise ValueError(
+                f"payload_mass {d['payload_mass']} kg exceeds the load chart ({cap:.0f} kg at "
+                f"{max(x_start, x_target)} m)"
+            )
+        scales = {k.removeprefix("stiffness_"): d[k] for k in rnd.STIFFNESS_KEYS}
+        params = p.scaled(1.0, **scales)
+        op = OperatingPoint(d["payload_mass"], d["hook_mass"], d["sling_length"])
+        kw = {} if self.dt is None else {"dt": self.dt}
+        model = CraneModel(params, op, **kw)
+        l0 = float(np.clip(d["rope_length"], l_lo, l_hi))
+        if self.task == "transport":
+            gamma_t = d["slewing_target"]
+            l_t = float(np.clip(d["rope_target"], l_lo, l_hi))
+            target = np.array([gamma_t, x_target, l_t])
+            xr = (min(x_start, x_target) - 1.0, max(x_start, x_target) + 1.0)
+            lr = (min(l0, l_t) * 0.9, max(l0, l_t) * 1.1)
+        else:
+            target = np.array([0.0, x_start, l0])
+            xr = (x_start - 1.0, x_start + 1.0)
+            lr = (l0 * 0.95, l0 * 1.05)
+        xr = (max(xr[0], tr_lo), min(xr[1], tr_hi))
+        lr = (max(lr[0], l_lo), min(lr[1], l_hi))
+        energy = ModalEnergy(model=model, n_trolley=6, n_rope=6, trolley_range=xr, rope_range=lr)
+        x = self._initial_state(rng, model, d, x_start, l0)
+        rest_t = model.rest_state(gamma=target[0], x_tr=target[1], l=target[2])
+        target_point = model.points(rest_t)["payload"]
+        m_tot = op.payload_mass + op.hook_mass
+        L = l0 + op.sling_length
+        ep = Episode(
+            drawn=d,
+            params=params,
+            op=op,
+            model=model,
+            energy=energy,
+            target=target,
+            target_point=target_point,
+            x=x,
+            sway_scale=m_tot * p.g / (2.0 * L),
+        )
+        ep.distance = self._distance(ep, model.points(x)["payload"])
+        return ep
+
+    def _initial_state(self, rng, model: CraneModel, d: dict, x_tr: float, l: float) -> np.ndarray:
+        if (
+            self.task == "sway_damping"
+            and d.get("lift_off", 0.0) > 0.5
+            and model.op.payload_mass > 0
+        ):
+            # lift-off: the structure is still deflected as by the hook alone
+            unloaded = CraneModel(
+                model.params, OperatingPoint(0.0, model.op.hook_mass, model.op.sling_length)
+            )
+            x = unloaded.rest_state(x_tr=x_tr, l=l)
+        else:
+            x = model.rest_state(x_tr=x_tr, l=l)
+        sway = d.get("initial_sway", 0.0)
+        ang = rng.uniform(0.0, 2.0 * math.pi)
+        x[6] += sway * math.cos(ang)
+        x[7] += sway * math.sin(ang)
+        if self.task == "sway_damping":
+            s2 = d.get("initial_sling_sway", 0.0)
+            ang2 = rng.uniform(0.0, 2.0 * math.pi)
+            if model.op.payload_mass > 0:
+                x[8] += x[6] + s2 * math.cos(ang2)
+                x[9] += x[7] + s2 * math.sin(ang2)
+            x[4] += d.get("jib_deflection", 0.0)
+        elif model.op.payload_mass > 0:
+            x[8] += x[6]
+            x[9] += x[7]
+        return x
+
+    # --------------------------------------------------------------- per step
+    def _distance(self, ep: Episode, payload: np.ndarray) -> float:
+        return float(np.linalg.norm(payload - ep.target_point))
+
+    def command(self, action: np.ndarray) -> np.ndarray:
+        """Drive accelerations [rad/s^2, m/s^2, m/s^2] for a normalised action in [-1, 1]."""
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != (3,):
+            raise ValueError(f"action must have 3 entries, got shape {np.shape(action)}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite, got {a}")
+        return np.clip(a, -1.0, 1.0) * self.a_max
+
+    def observe(
+        self, ep: Episode, pts: np.ndarray, sens: np.ndarray, rng: np.random.Generator
+    ) -> np.ndarray:
+        """Observation (float32, clipped to its bounds) from the state and kernel outputs."""
+        x = ep.x
+        gerr = (x[10] - ep.target[0] + math.pi) % (2.0 * math.pi) - math.pi
+        if self.full_state:
+            v = np.concatenate(
+                [
+                    x[:10],
+                    [gerr],
+                    x[11:13],
+                    x[13:26],
+                    ep.target,
+                    [ep.op.payload_mass, ep.op.hook_mass, ep.op.sling_length],
+                ]
+            )
+        else:
+            v = np.array(
+                [
+                    gerr,
+                    x[23],
+                    x[11],
+                    x[11] - ep.target[1],
+                    x[24],
+                    x[12],
+                    x[12] - ep.target[2],
+                    x[25],
+                    x[6],
+                    x[7],
+                    x[19],
+                    x[20],
+                    sens[0],
+                    sens[1],
+                    sens[2],
+                    sens[6],
+                    sens[7],
+                    sens[8],
+                    ep.op.payload_mass,
+                    *ep.last_action,
+                ]
+            )
+            if self.noise is not None:
+                n = self.noise
+                sd = np.array(
+                    [
+                        n["encoder"],
+                        n["speed"],
+                        n["encoder"],
+                        n["encoder"],
+                        n["speed"],
+                        n["encoder"],
+                        n["encoder"],
+                        n["speed"],
+                        n["rope_angle"],
+                        n["rope_angle"],
+                        n["rope_rate"],
+                        n["rope_rate"],
+                    ]
+                    + [n["gyro"]] * 6
+                    + [n["load_cell"], 0.0, 0.0, 0.0]
+                )
+                v = v + sd * rng.standard_normal(v.shape)
+        return np.clip(v, self.obs_low, self.obs_high).astype(np.float32)
+
+    def sway_amplitude(self, ep: Episode, e_pend: float) -> float:
+        """Equivalent payload sway amplitude [m] of a pendulum energy [J]."""
+        return math.sqrt(max(e_pend, 0.0) / ep.sway_scale)
+
+    def evaluate(
+        self,
+        ep: Episode,
+        action: np.ndarray,
+        pts: np.ndarray,
+        status: int,
+        n_sat: int,
+        applied: np.ndarray,
+    ) -> tuple[float, bool, dict]:
+        """Reward, termination and info after a control step (state already in ``ep.x``)."""
+        w = self.weights
+        dt = self.control_period
+        ep.steps += 1
+        a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+        info: dict[str, Any] = {
+            "saturated": bool(n_sat > 0),
+            "applied_acceleration": applied.copy(),
+            "randomization": dict(ep.drawn),
+        }
+        if status != _k.OK:
+            ep.done_reason = f"numerical instability: {_k.STATUS_TEXT[status]}"
+            terms = {
+                k: 0.0
+                for k in (
+                    "progress",
+                    "time",
+                    "pendulum",
+                    "structural",
+                    "setpoint",
+                    "action",
+                    "action_rate",
+                    "success",
+                )
+            }
+            terms["failure"] = -10.0
+            info.update(reward_terms=terms, termination_reason=ep.done_reason, success=False)
+            return float(sum(terms.values())), True, info
+        e_pend, e_struct = ep.energy.energies(ep.x)
+        payload = pts[:, 5]
+        dist = self._distance(ep, payload)
+        sway = self.sway_amplitude(ep, e_pend)
+        terms = {
+            "progress": w["progress"] * (ep.distance - dist),
+            "time": -w["time"] * dt,
+            "pendulum": -w["pendulum"] * sway**2 * dt,
+            "structural": -w["structural"] * max(e_struct, 0.0) / 100.0 * dt,
+            "setpoint": -w.get("setpoint", 0.0) * dist**2 * dt,
+            "action": -w["action"] * float(a @ a) / 3.0 * dt,
+            "action_rate": -w["action_rate"]
+            * float((a - ep.last_action) @ (a - ep.last_action))
+            / 3.0
+            * dt,
+            "success": 0.0,
+            "failure": 0.0,
+        }
+        ep.distance = dist
+        ep.last_action = a
+        horiz = float(np.linalg.norm((payload - ep.target_point)[:2]))
+        arrived = (
+            horiz < self.tol_pos
+            and abs(ep.x[12] - ep.target[2]) < self.tol_pos
+            and sway < self.tol_sway
+            and abs(ep.x[23]) < 1e-3
+            and abs(ep.x[24]) < 1e-2
+        )
+        ep.hold = ep.hold + dt if arrived else 0.0
+        terminated = False
+        success = False
+        if self.task == "transport" and ep.hold >= self.hold_time - 1e-9:
+            terminated = success = True
+            terms["success"] = w["success"]
+            ep.done_reason = "arrived"
+        info.update(
+            reward_terms=terms,
+            success=success,
+            distance_m=dist,
+            horizontal_error_m=horiz,
+            sway_m=sway,
+            pendulum_energy_j=e_pend,
+            structural_energy_j=e_struct,
+            jib_tip_deflection_m=float(ep.x[4] + ep.x[5]),
+            time_s=ep.steps * dt,
+        )
+        if terminated:
+            info["termination_reason"] = ep.done_reason
+        return float(sum(terms.values())), terminated, info

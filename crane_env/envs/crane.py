@@ -1,0 +1,266 @@
+"""Gymnasium environments of the elastic self-erecting tower crane."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import EzPickle
+
+from crane_env import kernels as _k
+from crane_env.envs.core import OBS_FIELDS, TaskCore
+from crane_env.model import _n_steps
+
+
+def _obs_table(fields) -> str:
+    rows = ["| index | observation | unit | low | high |", "|---|---|---|---|---|"]
+    for i, (n, u, lo, hi) in enumerate(fields):
+        rows.append(f"| {i} | {n} | {u} | {lo:g} | {hi:g} |")
+    return "\n".join(rows)
+
+
+class CraneEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
+    """One crane, one task: base of :class:`CraneTransportEnv` and :class:`CraneSwayDampingEnv`."""
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
+    task = "transport"
+
+    def __init__(
+        self,
+        render_mode: str | None = None,
+        crane: str | None = None,
+        randomization: str | dict = "train",
+        control_period: float = 0.1,
+        reward_weights: dict[str, float] | None = None,
+        full_state: bool = False,
+        sensor_noise: bool | dict[str, float] = False,
+        imu_positions: tuple[float, float] | None = None,
+        position_tolerance: float = 0.3,
+        sway_tolerance: float = 0.1,
+        hold_time: float = 3.0,
+        dt: float | None = None,
+    ) -> None:
+        EzPickle.__init__(
+            self,
+            render_mode,
+            crane,
+            randomization,
+            control_period,
+            reward_weights,
+            full_state,
+            sensor_noise,
+            imu_positions,
+            position_tolerance,
+            sway_tolerance,
+            hold_time,
+            dt,
+        )
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}"
+            )
+        from crane_env.structure import load_parameters
+
+        self.core = TaskCore(
+            self.task,
+            load_parameters(crane),
+            randomization,
+            control_period,
+            reward_weights,
+            full_state,
+            sensor_noise,
+            imu_positions,
+            position_tolerance,
+            sway_tolerance,
+            hold_time,
+            dt,
+        )
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / control_period)}
+        self.action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+        self.observation_space = spaces.Box(self.core.obs_low, self.core.obs_high, dtype=np.float32)
+        self.episode = None
+        self._pts = np.zeros((1, 3, 6))
+        self._sens = np.zeros((1, 12))
+        self._renderer = None
+
+    # ----------------------------------------------------------------- helpers
+    def _observe(self) -> np.ndarray:
+        ep = self.episode
+        m = ep.model
+        _k.observe_batch(
+            m._variant, ep.x[None, :], m.p[None, :], self.core.imu[None, :], self._pts, self._sens
+        )
+        return self.core.observe(ep, self._pts[0], self._sens[0], self.np_random)
+
+    def _reset_info(self) -> dict[str, Any]:
+        ep = self.episode
+        return {
+            "randomization": dict(ep.drawn),
+            "target": ep.target.copy(),
+            "target_point": ep.target_point.copy(),
+            "payload_mass": ep.op.payload_mass,
+        }
+
+    # ------------------------------------------------------------------- API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode; ``options`` fixes or redraws randomised values (see randomization)."""
+        super().reset(seed=seed)
+        self.episode = self.core.new_episode(self.np_random, options)
+        self._n_steps = _n_steps(self.core.control_period, self.episode.model.dt)
+        obs = self._observe()
+        if self.render_mode == "human":
+            self.render()
+        return obs, self._reset_info()
+
+    def step(self, action):
+        """Apply drive accelerations (normalised to [-1, 1]) for one control period."""
+        if self.episode is None:
+            raise RuntimeError("call reset() before step()")
+        ep = self.episode
+        a_cmd = self.core.command(action)
+        a_norm = np.asarray(action, dtype=np.float64).reshape(3)
+        x_new = ep.x.copy()
+        status, n_sat, applied = ep.model.advance(x_new, a_cmd, self._n_steps)
+        if status == _k.OK:  # on a blow-up keep the last finite state for the observation
+            ep.x = x_new
+            m = ep.model
+            _k.observe_batch(
+                m._variant,
+                ep.x[None, :],
+                m.p[None, :],
+                self.core.imu[None, :],
+                self._pts,
+                self._sens,
+            )
+        reward, terminated, info = self.core.evaluate(
+            ep, a_norm, self._pts[0], status, n_sat, applied
+        )
+        obs = self.core.observe(ep, self._pts[0], self._sens[0], self.np_random)
+        if self.render_mode == "human":
+            self.render()
+        return obs, reward, terminated, False, info
+
+    def render(self):
+        """``rgb_array``: a (H, W, 3) frame; ``human``: show it in a window."""
+        if self.render_mode is None:
+            gym.logger.warn(
+                "render() called without a render_mode; set render_mode at construction"
+            )
+            return None
+        if self.episode is None:
+            raise RuntimeError("call reset() before render()")
+        from crane_env.envs.render import CraneRenderer
+
+        ep = self.episode
+        if self._renderer is None:
+            self._renderer = CraneRenderer(ep.model)
+        frame = self._renderer.render(ep.model, ep.x, target=ep.target_point)
+        if self.render_mode == "human":
+            self._renderer.show(frame)
+            return None
+        return frame
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+_COMMON_DOC = """
+## Action Space
+
+`Box(-1, 1, (3,), float32)`: commanded drive accelerations, scaled by the data
+sheet's limits: slewing `gamma_ddot` (0.02 rad/s^2 on the reference crane),
+trolley `x_tr_ddot` (0.4 m/s^2) and hoist `l_ddot` (0.5 m/s^2; positive lowers
+the hook). Held for one control period (0.1 s by default). The drive model
+enforces speed and position limits; when it cuts a command,
+`info["saturated"]` is True and `info["applied_acceleration"]` holds what was
+applied. A non-finite action raises `ValueError`.
+
+## Observation Space
+
+`Box(low, high, float32)` with finite bounds; values are clipped into them.
+What an industrial anti-sway controller measures (`full_state=False`):
+
+{table}
+
+`full_state=True` gives the 26 model coordinates and rates (gamma as the
+error to the target), the targets and payload, hook and sling instead.
+`sensor_noise=True` (or a dict of standard deviations, keys `encoder`,
+`speed`, `rope_angle`, `rope_rate`, `gyro`, `load_cell`) adds Gaussian noise
+drawn from `self.np_random`.
+
+## Rewards
+
+Per step: `progress` (metres of payload approach to the target) - `time`
+- `pendulum` (squared equivalent payload sway amplitude from the modal
+pendulum energy) - `structural` (modal structural energy per 100 J) -
+`setpoint` (squared distance to the set point, sway damping only) - `action`
+- `action_rate` + `success` (once, on arrival) + `failure` (-10 on numerical
+instability). Weights are the `reward_weights` kwarg; every term is in
+`info["reward_terms"]` and the terms sum to the reward. The modal energies
+come from :class:`crane_env.modal.ModalEnergy` (one linearisation shared with
+the modal analysis and the baselines).
+
+## Randomisation
+
+Declared as data in :mod:`crane_env.envs.randomization`: payload mass
+(within the load chart), hook mass, rope and sling length, trolley start and
+target, slewing target, five structural stiffness factors (+-15 %), initial
+sway. `randomization="held_out"` selects the held-out evaluation range
+(heavier payloads, longer ropes, +-20 % stiffness); a dict overrides single
+entries; `reset(options={{...}})` fixes values for one episode. Drawn values
+are in `info["randomization"]`.
+
+## Episode End
+
+Truncation by `TimeLimit` (`max_episode_steps`). Termination with
+`info["termination_reason"]`: `"arrived"` (transport only) or
+`"numerical instability: ..."`: a blow-up never yields NaN observations.
+
+## Arguments
+
+`render_mode`, `crane` (data-sheet path, default: embedded reference),
+`randomization`, `control_period` [s], `reward_weights`, `full_state`,
+`sensor_noise`, `imu_positions` (jib IMU from the jib root, tower IMU from the
+tower foot [m]; default jib tip and tower top), `position_tolerance` [m],
+`sway_tolerance` [m], `hold_time` [s], `dt` (integrator step [s]).
+
+## Version History
+
+* v0: initial version.
+"""
+
+
+class CraneTransportEnv(CraneEnv):
+    """Move the payload to a target and hold it there with little residual sway.
+
+    The episode starts at rest (with a small random initial sway) at a random
+    slewing angle 0, trolley position and rope length, and ends (terminated,
+    `"arrived"`) once the payload has stayed within `position_tolerance` of the
+    target point (horizontally; rope length likewise), with the equivalent
+    sway amplitude below `sway_tolerance` and the slewing and trolley drives
+    at rest, for `hold_time` seconds.
+    """
+
+    task = "transport"
+
+
+class CraneSwayDampingEnv(CraneEnv):
+    """Damp payload sway and structural vibration while staying near the set point.
+
+    The crane starts swinging and vibrating: random rope and sling angles, a
+    random slewing deflection of the jib, and in about half of the episodes
+    the structure still deflected as before a lift-off (the payload's weight
+    arrives at t = 0). The set point is the start position of the drives.
+    Only truncated by the time limit (or terminated on numerical instability).
+    """
+
+    task = "sway_damping"
+
+
+for _cls in (CraneTransportEnv, CraneSwayDampingEnv):
+    _cls.__doc__ = (_cls.__doc__ or "") + _COMMON_DOC.format(table=_obs_table(OBS_FIELDS))

@@ -1,0 +1,321 @@
+"""N cranes in one compiled call: a Gymnasium ``VectorEnv`` and an SB3 ``VecEnv`` adapter.
+
+``gymnasium.make_vec("crane_env/CraneTransport-v0", num_envs=N,
+vectorization_mode="vector_entry_point")`` builds :class:`CraneVectorEnv`:
+each sub-environment draws its own episode (own parameters, operating point,
+modal basis) from its own generator, and the physics of all N advances in one
+call of :func:`crane_env.kernels.integrate_batch`. Seeded with ``seed``, sub-env
+``i`` behaves exactly like a single env reset with ``seed + i``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from crane_env import kernels as _k
+from crane_env.envs.core import TaskCore
+from crane_env.model import BatchModel, _n_steps
+
+
+class CraneVectorEnv(VectorEnv):
+    """``num_envs`` cranes of one task, stepped together (see module docstring).
+
+    Parameters
+    ----------
+    num_envs
+        Number of sub-environments.
+    task
+        ``"transport"`` or ``"sway_damping"``.
+    max_episode_steps
+        Truncation (the single envs get it from ``TimeLimit``).
+    autoreset_mode
+        ``AutoresetMode.NEXT_STEP`` (Gymnasium's default) or ``SAME_STEP`` (the
+        final observation and info go to ``infos["final_obs"]``, ``infos["final_info"]``).
+    **kwargs
+        As for the single envs (``crane``, ``randomization``, ``control_period``, ...).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        task: str = "transport",
+        max_episode_steps: int | None = None,
+        render_mode: str | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        crane: str | None = None,
+        **kwargs: Any,
+    ) -> None:
+        from crane_env.structure import load_parameters
+
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        self.autoreset_mode = AutoresetMode(autoreset_mode)
+        self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
+        self.core = TaskCore(task, load_parameters(crane), **kwargs)
+        self.num_envs = num_envs
+        self.max_episode_steps = max_episode_steps
+        self.render_mode = render_mode
+        self.single_action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+        self.single_observation_space = spaces.Box(
+            self.core.obs_low, self.core.obs_high, dtype=np.float32
+        )
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self._rngs = [seeding.np_random()[0] for _ in range(num_envs)]
+        self.episodes: list = [None] * num_envs
+        self._batch: BatchModel | None = None
+        self.X = np.zeros((num_envs, 26))
+        self._pts = np.zeros((num_envs, 3, 6))
+        self._sens = np.zeros((num_envs, 12))
+        self._S = np.tile(self.core.imu, (num_envs, 1))
+        self._done = np.zeros(num_envs, dtype=bool)
+        self._obs = np.zeros((num_envs, len(self.core.obs_low)), dtype=np.float32)
+
+    # ------------------------------------------------------------------ helpers
+    def _new_episode(self, i: int, options: dict | None) -> None:
+        ep = self.core.new_episode(self._rngs[i], options)
+        self.episodes[i] = ep
+        if self._batch is None:
+            self._batch = BatchModel([ep.model] * self.num_envs)
+            self._n_steps = _n_steps(self.core.control_period, ep.model.dt)
+        else:
+            self._batch.set_model(i, ep.model)
+        self.X[i] = ep.x
+
+    def _observe_rows(self, rows) -> None:
+        b = self._batch
+        _k.observe_batch(b._variant, self.X, b.P, self._S, self._pts, self._sens)
+        for i in rows:
+            ep = self.episodes[i]
+            ep.x = self.X[i].copy()
+            self._obs[i] = self.core.observe(ep, self._pts[i], self._sens[i], self._rngs[i])
+
+    def _reset_info(self, i: int) -> dict:
+        ep = self.episodes[i]
+        return {
+            "randomization": dict(ep.drawn),
+            "target": ep.target.copy(),
+            "target_point": ep.target_point.copy(),
+            "payload_mass": ep.op.payload_mass,
+        }
+
+    # ---------------------------------------------------------------------- API
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
+        """Reset all sub-environments (``seed + i`` for sub-env ``i`` when ``seed`` is an int)."""
+        if seed is not None:
+            seeds = (
+                [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else list(seed)
+            )
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"expected {self.num_envs} seeds, got {len(seeds)}")
+            self._rngs = [seeding.np_random(s)[0] for s in seeds]
+        infos: dict = {}
+        for i in range(self.num_envs):
+            self._new_episode(i, options)
+        self._observe_rows(range(self.num_envs))
+        for i in range(self.num_envs):
+            infos = self._add_info(infos, self._reset_info(i), i)
+        self._done[:] = False
+        return self._obs.copy(), infos
+
+    def step(self, actions):
+        """Step all sub-environments; autoreset as in ``metadata["autoreset_mode"]``."""
+        actions = np.asarray(actions, dtype=np.float64)
+        if actions.shape != (self.num_envs, 3):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 3), got {actions.shape}")
+        if not np.all(np.isfinite(actions)):
+            raise ValueError("actions must be finite")
+        n = self.num_envs
+        rewards = np.zeros(n)
+        terms = np.zeros(n, dtype=bool)
+        truncs = np.zeros(n, dtype=bool)
+        infos: dict = {}
+        resetting = (
+            np.flatnonzero(self._done) if self.autoreset_mode == AutoresetMode.NEXT_STEP else []
+        )
+        for i in resetting:
+            self._new_episode(i, None)
+        status = np.zeros(n, dtype=np.int64)
+        status[resetting] = -1  # skipped by the kernel
+        A = np.clip(actions, -1.0, 1.0) * self.core.a_max
+        X_prev = self.X.copy()
+        b = self._batch
+        applied = np.zeros((n, 3))
+        n_sat = np.zeros(n, dtype=np.int64)
+        _k.integrate_batch(
+            b._variant,
+            self.X,
+            A,
+            b.P,
+            b.D,
+            b.lim,
+            b.dt,
+            self._n_steps,
+            applied,
+            status,
+            n_sat,
+            b.tab_a,
+            b.tab_b,
+        )
+        failed = (status != _k.OK) & (status != -1)
+        self.X[failed] = X_prev[failed]
+        self._observe_rows(range(n))
+        active = [i for i in range(n) if i not in set(resetting)]
+        for i in resetting:
+            infos = self._add_info(infos, self._reset_info(i), i)
+        for i in active:
+            ep = self.episodes[i]
+            r, term, info = self.core.evaluate(
+                ep, actions[i], self._pts[i], int(status[i]), n_sat[i], applied[i]
+            )
+            self._obs[i] = self.core.observe(ep, self._pts[i], self._sens[i], self._rngs[i])
+            trunc = (
+                self.max_episode_steps is not None
+                and ep.steps >= self.max_episode_steps
+                and not term
+            )
+            rewards[i], terms[i], truncs[i] = r, term, trunc
+            infos = self._add_info(infos, info, i)
+        self._done = terms | truncs
+        obs = self._obs.copy()
+        if self.autoreset_mode == AutoresetMode.SAME_STEP and self._done.any():
+            final_obs = np.where(self._done[:, None], obs, 0.0).astype(np.float32)
+            infos["final_obs"] = final_obs
+            infos["_final_obs"] = self._done.copy()
+            for i in np.flatnonzero(self._done):
+                self._new_episode(i, None)
+            self._observe_rows(np.flatnonzero(self._done))
+            obs = self._obs.copy()
+            self._done[:] = False
+        return obs, rewards, terms, truncs, infos
+
+    def render(self):
+        """Frames of all sub-environments (``rgb_array``)."""
+        if self.render_mode != "rgb_array":
+            return None
+        from crane_env.envs.render import CraneRenderer
+
+        if not hasattr(self, "_renderer"):
+            self._renderer = CraneRenderer(self.episodes[0].model)
+        return tuple(
+            self._renderer.render(ep.model, ep.x, target=ep.target_point) for ep in self.episodes
+        )
+
+
+class CraneTransportVectorEnv(CraneVectorEnv):
+    """Vector version of ``crane_env/CraneTransport-v0``."""
+
+    def __init__(self, num_envs: int = 1, **kwargs: Any) -> None:
+        super().__init__(num_envs, task="transport", **kwargs)
+
+
+class CraneSwayDampingVectorEnv(CraneVectorEnv):
+    """Vector version of ``crane_env/CraneSwayDamping-v0``."""
+
+    def __init__(self, num_envs: int = 1, **kwargs: Any) -> None:
+        super().__init__(num_envs, task="sway_damping", **kwargs)
+
+
+def make_sb3_vec_env(
+    env_id: str = "crane_env/CraneTransport-v0", n_envs: int = 8, seed: int | None = None, **kwargs
+):
+    """An SB3 ``VecEnv`` stepping ``n_envs`` cranes in one compiled call (needs SB3)."""
+    try:
+        from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+    except ImportError as exc:  # pragma: no cover - depends on the installation
+        from gymnasium.error import DependencyNotInstalled
+
+        raise DependencyNotInstalled(
+            "stable-baselines3 is not installed: pip install 'crane-env[train]'"
+        ) from exc
+    import gymnasium as gym
+
+    spec = gym.spec(env_id)
+    task = {"CraneTransport": "transport", "CraneSwayDamping": "sway_damping"}[spec.name]
+    max_steps = kwargs.pop("max_episode_steps", spec.max_episode_steps)
+    inner = CraneVectorEnv(
+        n_envs,
+        task=task,
+        max_episode_steps=max_steps,
+        autoreset_mode=AutoresetMode.SAME_STEP,
+        **{**spec.kwargs, **kwargs},
+    )
+
+    class _Adapter(VecEnv):
+        """SB3 view of :class:`CraneVectorEnv` (same-step autoreset, list of infos)."""
+
+        def __init__(self) -> None:
+            self.inner = inner  # before VecEnv.__init__, which queries render_mode
+            super().__init__(n_envs, inner.single_observation_space, inner.single_action_space)
+            self._seed = seed
+            self._actions = None
+
+        def reset(self):
+            obs, infos = self.inner.reset(seed=self._seed)
+            self._seed = None
+            self.reset_infos = [_row(infos, i) for i in range(self.num_envs)]
+            return obs
+
+        def step_async(self, actions) -> None:
+            self._actions = np.asarray(actions)
+
+        def step_wait(self):
+            obs, rew, term, trunc, infos = self.inner.step(self._actions)
+            out = []
+            for i in range(self.num_envs):
+                info = _row(infos, i)
+                if term[i] or trunc[i]:
+                    info["terminal_observation"] = infos["final_obs"][i]
+                    info["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
+                out.append(info)
+            return obs, rew.astype(np.float32), term | trunc, out
+
+        def close(self) -> None:
+            self.inner.close()
+
+        def seed(self, seed=None):
+            self._seed = seed
+            return [None if seed is None else seed + i for i in range(self.num_envs)]
+
+        def get_attr(self, attr_name, indices=None):
+            return [getattr(self.inner, attr_name) for _ in self._get_indices(indices)]
+
+        def set_attr(self, attr_name, value, indices=None) -> None:
+            setattr(self.inner, attr_name, value)
+
+        def env_method(self, method_name, *args, indices=None, **kwargs):
+            return [
+                getattr(self.inner, method_name)(*args, **kwargs)
+                for _ in self._get_indices(indices)
+            ]
+
+        def env_is_wrapped(self, wrapper_class, indices=None):
+            return [False for _ in self._get_indices(indices)]
+
+        def _get_indices(self, indices):
+            if indices is None:
+                return range(self.num_envs)
+            return [indices] if isinstance(indices, int) else indices
+
+    return _Adapter()
+
+
+def _row(infos: dict, i: int) -> dict:
+    """Info of sub-env ``i`` from Gymnasium's dict-of-arrays vector info."""
+    out = {}
+    for k, v in infos.items():
+        if k.startswith("_") or k in ("final_obs",):
+            continue
+        mask = infos.get("_" + k)
+        if mask is not None and not mask[i]:
+            continue
+        out[k] = _row(v, i) if isinstance(v, dict) else v[i]
+    return out
