@@ -13,6 +13,9 @@
   the same manoeuvre, divided by ours.
 * ``cold_start_s`` / ``warm_start_s``: a fresh process from import to the first
   simulated interval, with an empty / a filled numba cache.
+* ``env``: Gymnasium env steps per second (one env, the vector env with
+  N = 64), the bare physics over the same simulated time, the env's overhead
+  relative to it, and ``Pendulum-v1`` as a reference line.
 """
 
 from __future__ import annotations
@@ -167,6 +170,7 @@ def run(quick: bool = False, starts: bool = True) -> dict:
     }
     res["payload_error_m"] = err_ours
     res["baseline_speedup"] = wall_b / wall_ours
+    res["env"] = run_env(n_steps=300 if quick else 2000, vec_steps=10 if quick else 60)
     if starts:
         with tempfile.TemporaryDirectory() as d:
             res["cold_start_s"] = _start_time(d)
@@ -183,3 +187,71 @@ def main(quick: bool = False, as_json: bool = True) -> int:
         for k, v in res.items():
             print(f"{k:>18}: {v}")
     return 0
+
+
+def run_env(n_steps: int = 2000, n_vec: int = 64, vec_steps: int = 60) -> dict:
+    """Env steps per second: single env, vector env, the bare physics, and Pendulum-v1.
+
+    All in one run on the same machine; ``overhead_fraction`` is the env's own
+    cost (observation, reward, bookkeeping, wrappers) relative to the physics.
+    """
+    import gymnasium as gym
+
+    import crane_env  # noqa: F401  (registers the envs)
+
+    env = gym.make("crane_env/CraneTransport-v0")
+    env.reset(seed=0)
+    a = np.array([0.3, 0.5, 0.1], dtype=np.float32)
+    for _ in range(50):
+        env.step(a)
+
+    def env_loop():
+        env.reset(seed=0)
+        for _ in range(n_steps):
+            _, _, term, trunc, _ = env.step(a)
+            if term or trunc:
+                env.reset()
+
+    core = env.unwrapped.core
+    model = env.unwrapped.episode.model
+    per = round(core.control_period / model.dt)
+    x0 = env.unwrapped.episode.x.copy()
+    cmd = core.command(a)
+
+    def physics_loop():
+        x = x0.copy()
+        for _ in range(n_steps):
+            model.advance(x, cmd, per)
+
+    t_env = _best(env_loop, 3)
+    t_phys = _best(physics_loop, 3)
+    venv = gym.make_vec(
+        "crane_env/CraneTransport-v0", num_envs=n_vec, vectorization_mode="vector_entry_point"
+    )
+    venv.reset(seed=0)
+    A = np.tile(a, (n_vec, 1))
+    venv.step(A)
+
+    def vec_loop():
+        for _ in range(vec_steps):
+            venv.step(A)
+
+    t_vec = _best(vec_loop, 3)
+    pend = gym.make("Pendulum-v1")
+    pend.reset(seed=0)
+    pa = np.zeros(1, np.float32)
+
+    def pend_loop():
+        for _ in range(n_steps):
+            pend.step(pa)
+
+    t_pend = _best(pend_loop, 3)
+    return {
+        "env_steps_per_s": n_steps / t_env,
+        "vector_env_steps_per_s": n_vec * vec_steps / t_vec,
+        "vector_n": n_vec,
+        "physics_steps_per_s": n_steps / t_phys,
+        "overhead_fraction": (t_env - t_phys) / t_phys,
+        "pendulum_v1_steps_per_s": n_steps / t_pend,
+        "control_period_s": core.control_period,
+    }

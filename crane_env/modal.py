@@ -1092,11 +1092,10 @@ class ModalEnergy:
         :meth:`energies`.
         """
         rng = np.random.default_rng(seed)
-        p = self.params
         err_tot = err_pend = err_struct = err_mode = err_rest = 0.0
         for _ in range(n_points):
-            x_tr = rng.uniform(p.trolley.min_position, p.trolley.max_position)
-            l = np.exp(rng.uniform(np.log(p.hoist.min_position), np.log(p.hoist.max_position)))
+            x_tr = rng.uniform(self.xs[0], self.xs[-1])  # within the grid's range
+            l = np.exp(rng.uniform(np.log(self.ls[0]), np.log(self.ls[-1])))
             r = modal_analysis(self.model, x_tr, l, check=False)
             x = r.x0.copy()
             ph = rng.uniform(0, 2 * np.pi, r.n_modes)

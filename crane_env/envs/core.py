@@ -11,10 +11,12 @@ steps exactly like N single envs with the same seeds.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
+from numba import njit
 
 from crane_env import kernels as _k
 from crane_env.envs import randomization as rnd
@@ -111,7 +113,7 @@ class Episode:
     x: np.ndarray  # (26,) state
     steps: int = 0
     hold: float = 0.0  # [s] time the arrival condition has held
-    last_action: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    last_action: tuple[float, float, float] = (0.0, 0.0, 0.0)  # normalised, clipped
     distance: float = 0.0  # [m] payload to target at the previous step
     sway_scale: float = 1.0  # [J per m^2] energy of 1 m equivalent sway
     done_reason: str = ""
@@ -134,6 +136,7 @@ class TaskCore:
         sway_tolerance: float = 0.1,
         hold_time: float = 3.0,
         dt: float | None = None,
+        modal_grid: tuple[int, int] = (4, 5),
     ) -> None:
         if task not in TASKS:
             raise ValueError(f"task must be one of {TASKS}, got {task!r}")
@@ -171,6 +174,16 @@ class TaskCore:
             imu_positions if imu_positions is not None else (params.l_j, params.h_tl + params.h_tu),
             float,
         )
+        n = self.noise or {}
+        self._noise_sd = np.array(
+            [n.get(k, 0.0) for k in ("encoder", "speed", "encoder", "encoder", "speed", "encoder",
+                                     "encoder", "speed", "rope_angle", "rope_angle", "rope_rate",
+                                     "rope_rate")]
+            + [n.get("gyro", 0.0)] * 6 + [n.get("load_cell", 0.0), 0.0, 0.0, 0.0]
+        )  # fmt: skip
+        if len(modal_grid) != 2 or min(modal_grid) < 2:
+            raise ValueError(f"modal_grid must be two node counts >= 2, got {modal_grid}")
+        self.modal_grid = (int(modal_grid[0]), int(modal_grid[1]))
         self.tol_pos = float(position_tolerance)
         self.tol_sway = float(sway_tolerance)
         self.hold_time = float(hold_time)
@@ -243,13 +256,19 @@ class TaskCore:
             target = np.array([gamma_t, x_target, l_t])
             xr = (min(x_start, x_target) - 1.0, max(x_start, x_target) + 1.0)
             lr = (min(l0, l_t) * 0.9, max(l0, l_t) * 1.1)
+            grid = (
+                self.modal_grid
+            )  # trolley x rope nodes of the modal basis (README: reward shaping)
         else:
             target = np.array([0.0, x_start, l0])
             xr = (x_start - 1.0, x_start + 1.0)
             lr = (l0 * 0.95, l0 * 1.05)
+            grid = (2, 2)
         xr = (max(xr[0], tr_lo), min(xr[1], tr_hi))
         lr = (max(lr[0], l_lo), min(lr[1], l_hi))
-        energy = ModalEnergy(model=model, n_trolley=6, n_rope=6, trolley_range=xr, rope_range=lr)
+        energy = ModalEnergy(
+            model=model, n_trolley=grid[0], n_rope=grid[1], trolley_range=xr, rope_range=lr
+        )
         x = self._initial_state(rng, model, d, x_start, l0)
         rest_t = model.rest_state(gamma=target[0], x_tr=target[1], l=target[2])
         target_point = model.points(rest_t)["payload"]
@@ -307,74 +326,32 @@ class TaskCore:
         a = np.asarray(action, dtype=np.float64).reshape(-1)
         if a.shape != (3,):
             raise ValueError(f"action must have 3 entries, got shape {np.shape(action)}")
-        if not np.all(np.isfinite(a)):
+        a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
+        if not (math.isfinite(a0) and math.isfinite(a1) and math.isfinite(a2)):
             raise ValueError(f"action must be finite, got {a}")
-        return np.clip(a, -1.0, 1.0) * self.a_max
+        m = self.a_max
+        return np.array(
+            [min(max(a0, -1.0), 1.0) * m[0], min(max(a1, -1.0), 1.0) * m[1],
+             min(max(a2, -1.0), 1.0) * m[2]]
+        )  # fmt: skip
 
     def observe(
         self, ep: Episode, pts: np.ndarray, sens: np.ndarray, rng: np.random.Generator
     ) -> np.ndarray:
         """Observation (float32, clipped to its bounds) from the state and kernel outputs."""
         x = ep.x
-        gerr = (x[10] - ep.target[0] + math.pi) % (2.0 * math.pi) - math.pi
+        out = np.empty(len(self.obs_low))
         if self.full_state:
-            v = np.concatenate(
-                [
-                    x[:10],
-                    [gerr],
-                    x[11:13],
-                    x[13:26],
-                    ep.target,
-                    [ep.op.payload_mass, ep.op.hook_mass, ep.op.sling_length],
-                ]
-            )
+            out[:26] = x
+            out[26:29] = ep.target
+            out[29:] = (ep.op.payload_mass, ep.op.hook_mass, ep.op.sling_length)
+            out[10] = (x[10] - ep.target[0] + math.pi) % (2.0 * math.pi) - math.pi  # gamma error
         else:
-            v = np.array(
-                [
-                    gerr,
-                    x[23],
-                    x[11],
-                    x[11] - ep.target[1],
-                    x[24],
-                    x[12],
-                    x[12] - ep.target[2],
-                    x[25],
-                    x[6],
-                    x[7],
-                    x[19],
-                    x[20],
-                    sens[0],
-                    sens[1],
-                    sens[2],
-                    sens[6],
-                    sens[7],
-                    sens[8],
-                    ep.op.payload_mass,
-                    *ep.last_action,
-                ]
-            )
+            _default_obs(x, ep.target, sens, ep.op.payload_mass, ep.last_action, out)
             if self.noise is not None:
-                n = self.noise
-                sd = np.array(
-                    [
-                        n["encoder"],
-                        n["speed"],
-                        n["encoder"],
-                        n["encoder"],
-                        n["speed"],
-                        n["encoder"],
-                        n["encoder"],
-                        n["speed"],
-                        n["rope_angle"],
-                        n["rope_angle"],
-                        n["rope_rate"],
-                        n["rope_rate"],
-                    ]
-                    + [n["gyro"]] * 6
-                    + [n["load_cell"], 0.0, 0.0, 0.0]
-                )
-                v = v + sd * rng.standard_normal(v.shape)
-        return np.clip(v, self.obs_low, self.obs_high).astype(np.float32)
+                out += self._noise_sd * rng.standard_normal(out.shape)
+        np.clip(out, self.obs_low, self.obs_high, out=out)
+        return out.astype(np.float32)
 
     def sway_amplitude(self, ep: Episode, e_pend: float) -> float:
         """Equivalent payload sway amplitude [m] of a pendulum energy [J]."""
@@ -393,10 +370,9 @@ class TaskCore:
         w = self.weights
         dt = self.control_period
         ep.steps += 1
-        a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
         info: dict[str, Any] = {
             "saturated": bool(n_sat > 0),
-            "applied_acceleration": applied.copy(),
+            "applied_acceleration": applied,
             "randomization": dict(ep.drawn),
         }
         if status != _k.OK:
@@ -418,32 +394,35 @@ class TaskCore:
             info.update(reward_terms=terms, termination_reason=ep.done_reason, success=False)
             return float(sum(terms.values())), True, info
         e_pend, e_struct = ep.energy.energies(ep.x)
-        payload = pts[:, 5]
-        dist = self._distance(ep, payload)
+        tp = ep.target_point
+        dx, dy, dz = pts[0, 5] - tp[0], pts[1, 5] - tp[1], pts[2, 5] - tp[2]
+        horiz = math.sqrt(dx * dx + dy * dy)  # [m]
+        dist = math.sqrt(dx * dx + dy * dy + dz * dz)  # [m]
         sway = self.sway_amplitude(ep, e_pend)
+        a0, a1, a2 = (min(max(float(v), -1.0), 1.0) for v in action)
+        l0, l1, l2 = ep.last_action
+        effort = (a0 * a0 + a1 * a1 + a2 * a2) / 3.0
+        rate = ((a0 - l0) ** 2 + (a1 - l1) ** 2 + (a2 - l2) ** 2) / 3.0
         terms = {
             "progress": w["progress"] * (ep.distance - dist),
             "time": -w["time"] * dt,
-            "pendulum": -w["pendulum"] * sway**2 * dt,
+            "pendulum": -w["pendulum"] * sway * sway * dt,
             "structural": -w["structural"] * max(e_struct, 0.0) / 100.0 * dt,
-            "setpoint": -w.get("setpoint", 0.0) * dist**2 * dt,
-            "action": -w["action"] * float(a @ a) / 3.0 * dt,
-            "action_rate": -w["action_rate"]
-            * float((a - ep.last_action) @ (a - ep.last_action))
-            / 3.0
-            * dt,
+            "setpoint": -w.get("setpoint", 0.0) * dist * dist * dt,
+            "action": -w["action"] * effort * dt,
+            "action_rate": -w["action_rate"] * rate * dt,
             "success": 0.0,
             "failure": 0.0,
         }
         ep.distance = dist
-        ep.last_action = a
-        horiz = float(np.linalg.norm((payload - ep.target_point)[:2]))
+        ep.last_action = (a0, a1, a2)
+        x = ep.x
         arrived = (
             horiz < self.tol_pos
-            and abs(ep.x[12] - ep.target[2]) < self.tol_pos
+            and abs(x[12] - ep.target[2]) < self.tol_pos
             and sway < self.tol_sway
-            and abs(ep.x[23]) < 1e-3
-            and abs(ep.x[24]) < 1e-2
+            and abs(x[23]) < 1e-3
+            and abs(x[24]) < 1e-2
         )
         ep.hold = ep.hold + dt if arrived else 0.0
         terminated = False
@@ -466,3 +445,25 @@ class TaskCore:
         if terminated:
             info["termination_reason"] = ep.done_reason
         return float(sum(terms.values())), terminated, info
+
+
+@njit(cache=True)
+def _default_obs(x, target, sens, payload_mass, last_action, out):
+    """The default observation vector (see OBS_FIELDS), before noise and clipping."""
+    out[0] = (x[10] - target[0] + math.pi) % (2.0 * math.pi) - math.pi
+    out[1] = x[23]
+    out[2] = x[11]
+    out[3] = x[11] - target[1]
+    out[4] = x[24]
+    out[5] = x[12]
+    out[6] = x[12] - target[2]
+    out[7] = x[25]
+    out[8] = x[6]
+    out[9] = x[7]
+    out[10] = x[19]
+    out[11] = x[20]
+    for i in range(3):
+        out[12 + i] = sens[i]
+        out[15 + i] = sens[6 + i]
+        out[19 + i] = last_action[i]
+    out[18] = payload_mass

@@ -41,6 +41,7 @@ class CraneEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         sway_tolerance: float = 0.1,
         hold_time: float = 3.0,
         dt: float | None = None,
+        modal_grid: tuple[int, int] = (4, 5),
     ) -> None:
         EzPickle.__init__(
             self,
@@ -56,6 +57,7 @@ class CraneEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             sway_tolerance,
             hold_time,
             dt,
+            modal_grid,
         )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
@@ -76,6 +78,7 @@ class CraneEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             sway_tolerance,
             hold_time,
             dt,
+            modal_grid,
         )
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": round(1.0 / control_period)}
@@ -227,7 +230,9 @@ Truncation by `TimeLimit` (`max_episode_steps`). Termination with
 `randomization`, `control_period` [s], `reward_weights`, `full_state`,
 `sensor_noise`, `imu_positions` (jib IMU from the jib root, tower IMU from the
 tower foot [m]; default jib tip and tower top), `position_tolerance` [m],
-`sway_tolerance` [m], `hold_time` [s], `dt` (integrator step [s]).
+`sway_tolerance` [m], `hold_time` [s], `dt` (integrator step [s]), `modal_grid`
+(trolley x rope nodes of the interpolated modal basis behind the energy terms;
+default (4, 5) over the episode's range: energies within a few per cent).
 
 ## Version History
 
