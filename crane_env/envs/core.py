@@ -15,7 +15,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-
 from numba import njit
 
 from crane_env import kernels as _k
