@@ -135,7 +135,7 @@ class TaskCore:
         sway_tolerance: float = 0.1,
         hold_time: float = 3.0,
         dt: float | None = None,
-        modal_grid: tuple[int, int] = (4, 5),
+        modal_grid: tuple[int, int] = (8, 8),
     ) -> None:
         if task not in TASKS:
             raise ValueError(f"task must be one of {TASKS}, got {task!r}")
@@ -175,11 +175,26 @@ class TaskCore:
         )
         n = self.noise or {}
         self._noise_sd = np.array(
-            [n.get(k, 0.0) for k in ("encoder", "speed", "encoder", "encoder", "speed", "encoder",
-                                     "encoder", "speed", "rope_angle", "rope_angle", "rope_rate",
-                                     "rope_rate")]
-            + [n.get("gyro", 0.0)] * 6 + [n.get("load_cell", 0.0), 0.0, 0.0, 0.0]
-        )  # fmt: skip
+            [
+                n.get(k, 0.0)
+                for k in (
+                    "encoder",
+                    "speed",
+                    "encoder",
+                    "encoder",
+                    "speed",
+                    "encoder",
+                    "encoder",
+                    "speed",
+                    "rope_angle",
+                    "rope_angle",
+                    "rope_rate",
+                    "rope_rate",
+                )
+            ]
+            + [n.get("gyro", 0.0)] * 6
+            + [n.get("load_cell", 0.0), 0.0, 0.0, 0.0]
+        )
         if len(modal_grid) != 2 or min(modal_grid) < 2:
             raise ValueError(f"modal_grid must be two node counts >= 2, got {modal_grid}")
         self.modal_grid = (int(modal_grid[0]), int(modal_grid[1]))
@@ -250,24 +265,14 @@ class TaskCore:
         model = CraneModel(params, op, **kw)
         l0 = float(np.clip(d["rope_length"], l_lo, l_hi))
         if self.task == "transport":
-            gamma_t = d["slewing_target"]
-            l_t = float(np.clip(d["rope_target"], l_lo, l_hi))
-            target = np.array([gamma_t, x_target, l_t])
-            xr = (min(x_start, x_target) - 1.0, max(x_start, x_target) + 1.0)
-            lr = (min(l0, l_t) * 0.9, max(l0, l_t) * 1.1)
-            grid = (
-                self.modal_grid
-            )  # trolley x rope nodes of the modal basis (README: reward shaping)
+            target = np.array(
+                [d["slewing_target"], x_target, float(np.clip(d["rope_target"], l_lo, l_hi))]
+            )
         else:
             target = np.array([0.0, x_start, l0])
-            xr = (x_start - 1.0, x_start + 1.0)
-            lr = (l0 * 0.95, l0 * 1.05)
-            grid = (2, 2)
-        xr = (max(xr[0], tr_lo), min(xr[1], tr_hi))
-        lr = (max(lr[0], l_lo), min(lr[1], l_hi))
-        energy = ModalEnergy(
-            model=model, n_trolley=grid[0], n_rope=grid[1], trolley_range=xr, rope_range=lr
-        )
+        # the modal basis covers the whole trolley travel and hoist range: a policy may go anywhere
+        grid = self.modal_grid
+        energy = ModalEnergy(model=model, n_trolley=grid[0], n_rope=grid[1])
         x = self._initial_state(rng, model, d, x_start, l0)
         rest_t = model.rest_state(gamma=target[0], x_tr=target[1], l=target[2])
         target_point = model.points(rest_t)["payload"]
@@ -330,9 +335,12 @@ class TaskCore:
             raise ValueError(f"action must be finite, got {a}")
         m = self.a_max
         return np.array(
-            [min(max(a0, -1.0), 1.0) * m[0], min(max(a1, -1.0), 1.0) * m[1],
-             min(max(a2, -1.0), 1.0) * m[2]]
-        )  # fmt: skip
+            [
+                min(max(a0, -1.0), 1.0) * m[0],
+                min(max(a1, -1.0), 1.0) * m[1],
+                min(max(a2, -1.0), 1.0) * m[2],
+            ]
+        )
 
     def observe(
         self, ep: Episode, pts: np.ndarray, sens: np.ndarray, rng: np.random.Generator

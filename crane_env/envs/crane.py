@@ -41,7 +41,7 @@ class CraneEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         sway_tolerance: float = 0.1,
         hold_time: float = 3.0,
         dt: float | None = None,
-        modal_grid: tuple[int, int] = (4, 5),
+        modal_grid: tuple[int, int] = (8, 8),
     ) -> None:
         EzPickle.__init__(
             self,
@@ -231,8 +231,9 @@ Truncation by `TimeLimit` (`max_episode_steps`). Termination with
 `sensor_noise`, `imu_positions` (jib IMU from the jib root, tower IMU from the
 tower foot [m]; default jib tip and tower top), `position_tolerance` [m],
 `sway_tolerance` [m], `hold_time` [s], `dt` (integrator step [s]), `modal_grid`
-(trolley x rope nodes of the interpolated modal basis behind the energy terms;
-default (4, 5) over the episode's range: energies within a few per cent).
+(trolley x rope nodes of the interpolated modal basis behind the energy terms,
+over the whole trolley travel and hoist range; default (8, 8), see the README
+for its accuracy).
 
 ## Version History
 

@@ -1,0 +1,381 @@
+"""Side-by-side evaluation of RL policies and classical baselines.
+
+``python -m agents.evaluate`` runs every policy on the same seeded set of
+randomised episodes, on the training range and on the held-out range, and
+reports per policy: transport time, residual payload sway after arrival
+(amplitude of the payload's horizontal displacement from the point below the
+trolley over 20 s after the episode, drives at rest), peak sway during the
+episode, structural vibration (RMS of the jib tip's slewing deflection),
+drive effort and success rate, as mean and worst case.
+
+    python -m agents.evaluate --pretrained                   # shipped policy vs all baselines
+    python -m agents.evaluate --run logs/ppo/CraneTransport-v0_0 --json
+    python -m agents.evaluate --policies trapezoid zv-modal lqr --episodes 20 --plots plots/
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from agents.policy import EpisodeContext, context_from_env
+
+RANGES = ("train", "held_out")
+PRETRAINED = Path(__file__).with_name("pretrained")
+RESIDUAL_WINDOW_S = 20.0  # [s] simulated after the episode to measure residual sway
+
+
+class SB3Policy:
+    """A trained stable-baselines3 policy from a run folder (model + VecNormalize statistics)."""
+
+    def __init__(
+        self, folder: str | os.PathLike, name: str | None = None, which: str = "best"
+    ) -> None:
+        folder = Path(folder)
+        path = folder / ("best_model.zip" if which == "best" else "final_model.zip")
+        if not path.exists():
+            path = folder / "final_model.zip"
+        if not path.exists():
+            raise FileNotFoundError(f"no best_model.zip or final_model.zip in {folder}")
+        algo = _algo_of(folder)
+        from stable_baselines3 import PPO, SAC, TD3
+
+        self.model = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo].load(path, device="cpu")
+        self.obs_rms = None
+        vn = folder / "vecnormalize.pkl"
+        if vn.exists():
+            import pickle
+
+            with open(vn, "rb") as f:
+                norm = pickle.load(f)
+            self.obs_rms, self.clip, self.eps = norm.obs_rms, norm.clip_obs, norm.epsilon
+        self.name = name or f"{algo}:{folder.name}"
+
+    def reset(self, context: EpisodeContext) -> None:  # noqa: D102 - RL policies ignore it
+        pass
+
+    def act(self, obs: np.ndarray, info: dict) -> np.ndarray:
+        """Deterministic action for the (normalised) observation."""
+        o = np.asarray(obs, dtype=np.float64)
+        if self.obs_rms is not None:
+            o = np.clip(
+                (o - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.eps),
+                -self.clip,
+                self.clip,
+            )
+        a, _ = self.model.predict(o.astype(np.float32), deterministic=True)
+        return np.asarray(a, dtype=np.float32)
+
+
+def _algo_of(folder: Path) -> str:
+    for algo in ("ppo", "sac", "td3"):
+        if algo in folder.parts or folder.parent.name == algo:
+            return algo
+    cfg = folder / "training.json"
+    if cfg.exists():
+        return json.loads(cfg.read_text())["algo"]
+    raise ValueError(
+        f"cannot tell the algorithm of {folder}: put it under <algo>/ or add training.json"
+    )
+
+
+@dataclass
+class EpisodeResult:
+    """Metrics of one episode (SI units)."""
+
+    seed: int
+    success: bool
+    transport_time_s: float
+    residual_sway_m: float
+    peak_sway_m: float
+    jib_tip_rms_m: float
+    drive_effort: float
+    steps: int
+    trace: dict = field(default_factory=dict, repr=False)
+
+
+def _sway(pts: np.ndarray) -> float:
+    """Horizontal distance of the payload from the point below the trolley [m]."""
+    return float(math.hypot(pts[0, 5] - pts[0, 3], pts[1, 5] - pts[1, 3]))
+
+
+def run_episode(env, policy, seed: int, keep_trace: bool = False) -> EpisodeResult:
+    """One episode of ``policy`` in ``env`` (a gymnasium.make'd crane env)."""
+    obs, info = env.reset(seed=seed)
+    policy.reset(context_from_env(env))
+    u = env.unwrapped
+    core = u.core
+    dt = core.control_period
+    peak, jib2, effort, n = 0.0, 0.0, 0.0, 0
+    trace = {"t": [], "sway": [], "distance": []} if keep_trace else {}
+    success = False
+    while True:
+        a = np.clip(np.asarray(policy.act(obs, info), dtype=np.float32), -1.0, 1.0)
+        obs, _, term, trunc, info = env.step(a)
+        n += 1
+        s = _sway(u._pts[0])
+        peak = max(peak, s)
+        jib2 += info.get("jib_tip_deflection_m", 0.0) ** 2
+        effort += float(a @ a) / 3.0
+        if keep_trace:
+            trace["t"].append(n * dt)
+            trace["sway"].append(s)
+            trace["distance"].append(info.get("distance_m", 0.0))
+        if term or trunc:
+            success = bool(info.get("success", False))
+            break
+    ep = u.episode
+    t_transport = n * dt - (core.hold_time if success else 0.0)
+    # residual sway: continue with the drives braked to rest, measure the payload's swing
+    model = ep.model
+    x = ep.x.copy()
+    per = round(dt / model.dt)
+    resid = 0.0
+    from crane_env import kernels as _k
+
+    pts = np.zeros((1, 3, 6))
+    sens = np.zeros((1, 12))
+    for _ in range(round(RESIDUAL_WINDOW_S / dt)):
+        v = x[23:26]
+        brake = np.clip(-v / dt, -core.a_max, core.a_max)
+        status, _, _ = model.advance(x, brake, per)
+        if status != _k.OK:
+            break
+        _k.observe_batch(model._variant, x[None], model.p[None], core.imu[None], pts, sens)
+        resid = max(resid, _sway(pts[0]))
+    return EpisodeResult(
+        seed=seed,
+        success=success,
+        transport_time_s=t_transport,
+        residual_sway_m=resid,
+        peak_sway_m=peak,
+        jib_tip_rms_m=math.sqrt(jib2 / max(n, 1)),
+        drive_effort=effort / max(n, 1),
+        steps=n,
+        trace=trace,
+    )
+
+
+def summarize(policy: str, rng_name: str, results: list[EpisodeResult]) -> dict:
+    """The issue's JSON record (means, worst cases, success rate) for one policy and range."""
+
+    def arr(k):
+        return np.array([getattr(r, k) for r in results], dtype=float)
+
+    out = {
+        "policy": policy,
+        "range": rng_name,
+        "episodes": len(results),
+        "transport_time_s": float(arr("transport_time_s").mean()),
+        "transport_time_s_worst": float(arr("transport_time_s").max()),
+        "residual_sway_m": float(arr("residual_sway_m").mean()),
+        "residual_sway_m_worst": float(arr("residual_sway_m").max()),
+        "peak_sway_m": float(arr("peak_sway_m").mean()),
+        "peak_sway_m_worst": float(arr("peak_sway_m").max()),
+        "jib_tip_rms_m": float(arr("jib_tip_rms_m").mean()),
+        "jib_tip_rms_m_worst": float(arr("jib_tip_rms_m").max()),
+        "drive_effort": float(arr("drive_effort").mean()),
+        "success_rate": float(np.mean([r.success for r in results])),
+    }
+    for k, v in out.items():
+        if isinstance(v, float) and not math.isfinite(v):
+            raise ValueError(f"non-finite {k} for {policy} on {rng_name}")
+    return out
+
+
+def evaluate(
+    policies: list,
+    env_id: str,
+    episodes: int = 10,
+    seed: int = 1000,
+    ranges=RANGES,
+    keep_traces: bool = False,
+    env_kwargs: dict | None = None,
+):
+    """Run every policy on the same seeded episodes; returns (records, traces)."""
+    import gymnasium as gym
+
+    import crane_env  # noqa: F401
+
+    records, traces = [], {}
+    for rng_name in ranges:
+        env = gym.make(env_id, randomization=rng_name, **(env_kwargs or {}))
+        for pol in policies:
+            res = [
+                run_episode(env, pol, seed + i, keep_trace=keep_traces and i == 0)
+                for i in range(episodes)
+            ]
+            records.append(summarize(pol.name, rng_name, res))
+            traces[(pol.name, rng_name)] = res
+        env.close()
+    return records, traces
+
+
+def markdown_table(records: list[dict]) -> str:
+    """The evaluation table (mean / worst)."""
+    head = (
+        "| policy | range | success | transport time [s] | residual sway [m] | peak sway [m] "
+        "| jib tip RMS [mm] | effort |"
+    )
+    rows = [head, "|---|---|---|---|---|---|---|---|"]
+    for r in records:
+        rows.append(
+            f"| {r['policy']} | {r['range']} | {r['success_rate']:.0%} "
+            f"| {r['transport_time_s']:.1f} / {r['transport_time_s_worst']:.1f} "
+            f"| {r['residual_sway_m']:.3f} / {r['residual_sway_m_worst']:.3f} "
+            f"| {r['peak_sway_m']:.2f} / {r['peak_sway_m_worst']:.2f} "
+            f"| {1e3 * r['jib_tip_rms_m']:.1f} / {1e3 * r['jib_tip_rms_m_worst']:.1f} "
+            f"| {r['drive_effort']:.3f} |"
+        )
+    return "\n".join(rows) + "\n\nmean / worst over the episodes of each range."
+
+
+def plots(traces: dict, records: list[dict], folder: str | os.PathLike) -> list[Path]:
+    """Trajectory, sway-envelope and bar-chart figures (PNG) into ``folder``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    written = []
+    for rng_name in RANGES:
+        items = [(k[0], v) for k, v in traces.items() if k[1] == rng_name]
+        if not items:
+            continue
+        fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+        for name, res in items:
+            tr = res[0].trace
+            if tr:
+                ax1.plot(tr["t"], tr["distance"], label=name)
+                ax2.plot(tr["t"], tr["sway"], label=name)
+        ax1.set_ylabel("distance to target [m]")
+        ax2.set_ylabel("payload sway [m]")
+        ax2.set_xlabel("t [s]")
+        ax1.legend(fontsize=7)
+        fig.suptitle(f"first episode, {rng_name} range")
+        p = folder / f"trajectories_{rng_name}.png"
+        fig.savefig(p, dpi=100)
+        plt.close(fig)
+        written.append(p)
+        fig, ax = plt.subplots(figsize=(8, 4))
+        for name, res in items:
+            ax.plot(sorted(r.peak_sway_m for r in res), marker="o", label=name)
+        ax.set_ylabel("peak sway per episode (sorted) [m]")
+        ax.set_xlabel("episode rank")
+        ax.legend(fontsize=7)
+        p = folder / f"sway_envelope_{rng_name}.png"
+        fig.savefig(p, dpi=100)
+        plt.close(fig)
+        written.append(p)
+    fig, ax = plt.subplots(figsize=(9, 4))
+    names = sorted({r["policy"] for r in records})
+    width = 0.4
+    for k, rng_name in enumerate(RANGES):
+        vals = [
+            next(
+                (
+                    r["residual_sway_m"]
+                    for r in records
+                    if r["policy"] == n and r["range"] == rng_name
+                ),
+                0.0,
+            )
+            for n in names
+        ]
+        ax.bar(np.arange(len(names)) + k * width, vals, width, label=rng_name)
+    ax.set_xticks(np.arange(len(names)) + width / 2, names, rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel("mean residual sway [m]")
+    ax.legend()
+    fig.tight_layout()
+    p = folder / "residual_sway.png"
+    fig.savefig(p, dpi=100)
+    plt.close(fig)
+    written.append(p)
+    return written
+
+
+def _atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def build_policies(names: list[str], runs: list[str], pretrained: bool, env_id: str) -> list:
+    """Baselines by name, SB3 policies from run folders, and the shipped policy."""
+    from agents.baselines import make_baseline
+
+    pols = [make_baseline(n) for n in names]
+    for r in runs:
+        pols.append(SB3Policy(r))
+    if pretrained:
+        folder = PRETRAINED / env_id.split("/")[-1]
+        if not folder.exists():
+            raise FileNotFoundError(f"no pretrained policy for {env_id} in {folder}")
+        pols.append(SB3Policy(folder, name="pretrained-" + _algo_of(folder)))
+    return pols
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command line of ``python -m agents.evaluate``."""
+    from agents.baselines import BASELINE_NAMES
+
+    ap = argparse.ArgumentParser(
+        prog="python -m agents.evaluate", description=__doc__.splitlines()[0]
+    )
+    ap.add_argument("--env", default="crane_env/CraneTransport-v0")
+    ap.add_argument(
+        "--policies",
+        nargs="*",
+        default=None,
+        metavar="NAME",
+        help=f"baselines (default: all): {', '.join(BASELINE_NAMES)}",
+    )
+    ap.add_argument("--run", action="append", default=[], metavar="DIR", help="SB3 run folder")
+    ap.add_argument("--pretrained", action="store_true", help="include the shipped policy")
+    ap.add_argument("--episodes", type=int, default=10)
+    ap.add_argument("--seed", type=int, default=1000)
+    ap.add_argument("--ranges", nargs="*", default=list(RANGES), choices=RANGES)
+    ap.add_argument("--json", action="store_true", help="print the records as JSON")
+    ap.add_argument("--plots", metavar="DIR", default=None)
+    ap.add_argument("--out", metavar="PREFIX", default=None, help="write PREFIX.json and PREFIX.md")
+    args = ap.parse_args(argv)
+    try:
+        names = BASELINE_NAMES if args.policies is None else args.policies
+        pols = build_policies(list(names), args.run, args.pretrained, args.env)
+        records, traces = evaluate(
+            pols,
+            args.env,
+            args.episodes,
+            args.seed,
+            args.ranges,
+            keep_traces=args.plots is not None,
+        )
+    except (ValueError, FileNotFoundError, KeyError) as exc:
+        print(f"agents.evaluate: error: {exc}", file=sys.stderr)
+        return 2
+    table = markdown_table(records)
+    text = json.dumps(records, indent=2, allow_nan=False)
+    print(text if args.json else table)
+    if args.out:
+        _atomic(Path(args.out + ".json"), text + "\n")
+        _atomic(Path(args.out + ".md"), table + "\n")
+    if args.plots:
+        for p in plots(traces, records, args.plots):
+            print(f"wrote {p}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,25 @@
+# PPO hyperparameters, keyed by env id; `default:` applies to every env.
+default:
+  n_timesteps: 400000
+  n_envs: 8
+  policy: MlpPolicy
+  normalize: true          # VecNormalize on observations and rewards
+  n_steps: 256             # per env and rollout: 8 x 256 = 2048 transitions
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: 3.0e-4
+  clip_range: 0.2
+  ent_coef: 0.0
+  policy_kwargs:
+    net_arch: [128, 128]
+  eval_freq: 40000
+  eval_episodes: 8
+  save_freq: 40000
+
+crane_env/CraneTransport-v0:
+  n_timesteps: 400000
+
+crane_env/CraneSwayDamping-v0:
+  n_timesteps: 300000

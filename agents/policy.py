@@ -1,0 +1,71 @@
+"""One interface for RL policies and classical baselines.
+
+A policy sees what the env gives every controller (observation and info)
+plus, at the start of an episode, the episode description a crane's control
+system knows from its configuration: the data sheet, the operating point
+(payload from the load cell, hook, sling), start and target. Baselines use it
+to design their profiles and gains on the shared linearisation; RL policies
+ignore it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from crane_env.model import CraneModel
+
+
+@dataclass(frozen=True)
+class EpisodeContext:
+    """What a controller knows about an episode before it starts (SI units)."""
+
+    model: CraneModel  # design model: data-sheet parameters at the episode's operating point
+    start: np.ndarray  # (3,) gamma [rad], x_tr [m], l [m] at t = 0
+    target: np.ndarray  # (3,) drive targets
+    control_period: float  # [s]
+    a_max: np.ndarray  # (3,) drive acceleration limits the action is scaled by
+    v_max: np.ndarray  # (3,) drive speed limits
+    task: str  # "transport" or "sway_damping"
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """``reset`` once per episode, then ``act`` once per control period."""
+
+    name: str
+
+    def reset(self, context: EpisodeContext) -> None:
+        """Prepare for an episode (design profiles, schedule gains)."""
+
+    def act(self, obs: np.ndarray, info: dict) -> np.ndarray:
+        """Normalised action in [-1, 1]^3 for the current observation."""
+
+
+def context_from_env(env) -> EpisodeContext:
+    """The :class:`EpisodeContext` of the episode just started by ``env.reset()``.
+
+    The design model uses the *data sheet's* stiffnesses, not the episode's
+    randomised ones: a controller does not know the true structure.
+    """
+    from crane_env.model import CraneModel as _Model
+
+    core = env.unwrapped.core
+    ep = env.unwrapped.episode
+    model = _Model(core.params, ep.op)
+    p = core.params
+    v_max = np.array([p.slewing.max_speed, p.trolley.max_speed, p.hoist.max_speed])
+    if ep.steps != 0:
+        raise RuntimeError("context_from_env must be called right after env.reset()")
+    start = ep.x[10:13].copy()
+    return EpisodeContext(
+        model=model,
+        start=start,
+        target=ep.target.copy(),
+        control_period=core.control_period,
+        a_max=core.a_max.copy(),
+        v_max=v_max,
+        task=core.task,
+    )

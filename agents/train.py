@@ -1,0 +1,332 @@
+"""Train sway-suppression agents with stable-baselines3 (rl-baselines3-zoo style).
+
+``python train.py`` (the README's main job) trains PPO on
+``crane_env/CraneTransport-v0`` with the hyperparameters in
+``agents/hyperparams/ppo.yml`` and ends with the evaluation table of the
+trained policy against the classical baselines.
+
+Run folder ``<log-folder>/<algo>/<EnvName>_<seed>/``:
+
+* ``config.yml`` (hyperparameters used), ``args.yml`` (parsed arguments),
+  ``command.txt`` (the command line);
+* ``tb/`` TensorBoard logs; ``checkpoints/`` (written atomically, with the
+  ``VecNormalize`` statistics and the step count); ``best_model.zip`` from the
+  ``EvalCallback`` on the held-out range; ``final_model.zip`` and
+  ``vecnormalize.pkl``; ``evaluation.json`` / ``evaluation.md`` at the end.
+
+``--resume`` continues an interrupted run from its last checkpoint.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shlex
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+HYPERPARAMS = Path(__file__).with_name("hyperparams")
+ALGOS = ("ppo", "sac", "td3")
+DEFAULT_ENV = "crane_env/CraneTransport-v0"
+
+
+def _yaml():
+    import yaml
+
+    return yaml
+
+
+def load_hyperparams(algo: str, env_id: str, path: Path | None = None) -> dict[str, Any]:
+    """Hyperparameters: the ``default:`` block updated by the block keyed by ``env_id``."""
+    path = path or HYPERPARAMS / f"{algo}.yml"
+    if not path.exists():
+        raise FileNotFoundError(f"no hyperparameter file {path} for algo {algo!r}")
+    data = _yaml().safe_load(path.read_text()) or {}
+    if "default" not in data:
+        raise ValueError(f"{path}: missing the 'default:' block")
+    unknown = set(data) - {"default", *_known_env_ids()}
+    if unknown:
+        raise ValueError(f"{path}: unknown env id(s) {sorted(unknown)}")
+    return {**data["default"], **(data.get(env_id) or {})}
+
+
+def _known_env_ids() -> tuple[str, ...]:
+    import crane_env
+
+    return crane_env.ENV_IDS
+
+
+def parse_env_kwargs(items: list[str] | None) -> dict[str, Any]:
+    """``key:value`` pairs; values parsed as YAML (numbers, booleans, lists, dicts)."""
+    out: dict[str, Any] = {}
+    for item in items or []:
+        if ":" not in item:
+            raise ValueError(f"--env-kwargs expects key:value, got {item!r}")
+        key, value = item.split(":", 1)
+        out[key] = _yaml().safe_load(value)
+    return out
+
+
+def run_folder(log_folder: str, algo: str, env_id: str, seed: int) -> Path:
+    """``<log_folder>/<algo>/<EnvName>_<seed>``."""
+    name = env_id.split("/")[-1]
+    return Path(log_folder) / algo / f"{name}_{seed}"
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def make_env(
+    env_id: str,
+    n_envs: int,
+    seed: int,
+    env_kwargs: dict,
+    normalize: bool,
+    randomization: str = "train",
+    training: bool = True,
+):
+    """SB3 VecEnv (N cranes in one compiled call), optionally wrapped in VecNormalize."""
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    from crane_env.envs.vector import make_sb3_vec_env
+
+    kwargs = {**env_kwargs, "randomization": env_kwargs.get("randomization", randomization)}
+    venv = VecMonitor(make_sb3_vec_env(env_id, n_envs=n_envs, seed=seed, **kwargs))
+    if normalize:
+        venv = VecNormalize(
+            venv, training=training, norm_obs=True, norm_reward=training, gamma=0.99
+        )
+    return venv
+
+
+class AtomicCheckpoint:
+    """SB3 callback factory: save model + VecNormalize + step count atomically every N steps."""
+
+    def __new__(cls, folder: Path, save_freq: int):
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        class _Cb(BaseCallback):
+            def __init__(self) -> None:
+                super().__init__()
+                self.folder = folder
+                self.save_freq = save_freq
+                self._last = 0
+
+            def _on_step(self) -> bool:
+                if self.num_timesteps - self._last >= self.save_freq:
+                    self._last = self.num_timesteps
+                    save_checkpoint(self.model, self.folder)
+                return True
+
+        return _Cb()
+
+
+def save_checkpoint(model, folder: Path) -> None:
+    """Write ``checkpoints/last.zip``, ``last_vecnormalize.pkl`` and ``last.json`` atomically."""
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp_zip = folder / "last.tmp.zip"
+    model.save(tmp_zip)
+    venv = model.get_vec_normalize_env()
+    if venv is not None:
+        tmp_vn = folder / "last_vecnormalize.tmp.pkl"
+        venv.save(tmp_vn)
+        os.replace(tmp_vn, folder / "last_vecnormalize.pkl")
+    os.replace(tmp_zip, folder / "last.zip")
+    _atomic_write(folder / "last.json", json.dumps({"num_timesteps": int(model.num_timesteps)}))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Command line of ``train.py``."""
+    ap = argparse.ArgumentParser(description="Train a sway-suppression agent (stable-baselines3).")
+    ap.add_argument("--algo", choices=ALGOS, default="ppo")
+    ap.add_argument("--env", default=DEFAULT_ENV, help="registered env id")
+    ap.add_argument("-n", "--n-timesteps", type=int, default=None, help="override the yml value")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--n-envs", type=int, default=None, help="parallel cranes (one compiled call)")
+    ap.add_argument("-f", "--log-folder", default="logs")
+    ap.add_argument("--env-kwargs", nargs="*", default=None, metavar="KEY:VALUE")
+    ap.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
+    ap.add_argument("--eval-freq", type=int, default=None, help="steps between evaluations")
+    ap.add_argument("--eval-episodes", type=int, default=None)
+    ap.add_argument("--save-freq", type=int, default=None, help="steps between checkpoints")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ap.add_argument("--no-final-eval", action="store_true", help="skip the evaluation table")
+    ap.add_argument("--final-eval-episodes", type=int, default=10)
+    ap.add_argument("--hyperparams", type=Path, default=None, help="another yml file")
+    ap.add_argument("--device", default="cpu")
+    return ap
+
+
+def train(args: argparse.Namespace, argv: list[str]) -> Path:
+    """Run (or resume) one training run; returns its folder."""
+    import torch
+    from stable_baselines3 import PPO, SAC, TD3
+    from stable_baselines3.common.callbacks import CallbackList, EvalCallback
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    torch.set_num_threads(1)
+    import crane_env  # noqa: F401
+
+    if args.env not in crane_env.ENV_IDS:
+        raise ValueError(f"unknown env {args.env!r}; registered: {', '.join(crane_env.ENV_IDS)}")
+    folder = run_folder(args.log_folder, args.algo, args.env, args.seed)
+    ckpt = folder / "checkpoints"
+    if folder.exists() and not args.resume and (ckpt / "last.zip").exists():
+        raise FileExistsError(f"{folder} holds a run already: pass --resume to continue it")
+    hp = load_hyperparams(args.algo, args.env, args.hyperparams)
+    if args.resume and (folder / "config.yml").exists():
+        hp = _yaml().safe_load((folder / "config.yml").read_text())
+    n_timesteps = int(args.n_timesteps if args.n_timesteps is not None else hp.pop("n_timesteps"))
+    hp.pop("n_timesteps", None)
+    n_envs = int(args.n_envs if args.n_envs is not None else hp.pop("n_envs", 8))
+    hp.pop("n_envs", None)
+    normalize = bool(hp.pop("normalize", True))
+    env_kwargs = {**(hp.pop("env_kwargs", None) or {}), **parse_env_kwargs(args.env_kwargs)}
+    eval_freq = int(args.eval_freq or hp.pop("eval_freq", 20_000))
+    hp.pop("eval_freq", None)
+    eval_episodes = int(args.eval_episodes or hp.pop("eval_episodes", 10))
+    hp.pop("eval_episodes", None)
+    save_freq = int(args.save_freq or hp.pop("save_freq", 20_000))
+    hp.pop("save_freq", None)
+    config = {
+        "n_timesteps": n_timesteps,
+        "n_envs": n_envs,
+        "normalize": normalize,
+        "env_kwargs": env_kwargs,
+        "eval_freq": eval_freq,
+        "eval_episodes": eval_episodes,
+        "save_freq": save_freq,
+        **hp,
+    }
+    folder.mkdir(parents=True, exist_ok=True)
+    _atomic_write(folder / "config.yml", _yaml().safe_dump(config, sort_keys=False))
+    _atomic_write(
+        folder / "args.yml", _yaml().safe_dump(vars(args) | {"hyperparams": str(args.hyperparams)})
+    )
+    _atomic_write(
+        folder / "command.txt",
+        " ".join(shlex.quote(a) for a in ["python", "train.py", *argv]) + "\n",
+    )
+
+    venv = make_env(args.env, n_envs, args.seed, env_kwargs, normalize)
+    eval_env = make_env(
+        args.env,
+        min(n_envs, 4),
+        args.seed + 10_000,
+        env_kwargs,
+        normalize,
+        randomization="held_out",
+        training=False,
+    )
+    cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[args.algo]
+    done = 0
+    if args.resume and (ckpt / "last.zip").exists():
+        done = json.loads((ckpt / "last.json").read_text())["num_timesteps"]
+        if normalize and (ckpt / "last_vecnormalize.pkl").exists():
+            venv = VecNormalize.load(str(ckpt / "last_vecnormalize.pkl"), venv.venv)
+        model = cls.load(
+            ckpt / "last.zip", env=venv, device=args.device, tensorboard_log=str(folder / "tb")
+        )
+        print(f"resuming {folder} at {done} of {n_timesteps} steps", flush=True)
+    else:
+        kwargs = {k: v for k, v in hp.items() if k != "policy"}
+        if "action_noise" in kwargs:
+            kwargs["action_noise"] = _action_noise(kwargs.pop("action_noise"))
+        model = cls(
+            hp.get("policy", "MlpPolicy"),
+            venv,
+            seed=args.seed,
+            device=args.device,
+            tensorboard_log=str(folder / "tb"),
+            verbose=0,
+            **kwargs,
+        )
+    remaining = max(0, n_timesteps - done)
+    callbacks = CallbackList(
+        [
+            AtomicCheckpoint(ckpt, max(save_freq // n_envs, 1) * n_envs),
+            EvalCallback(
+                eval_env,
+                n_eval_episodes=eval_episodes,
+                eval_freq=max(eval_freq // n_envs, 1),
+                best_model_save_path=str(folder),
+                log_path=str(folder / "eval"),
+                deterministic=True,
+                verbose=0,
+            ),
+        ]
+    )
+    t0 = time.perf_counter()
+    if remaining:
+        model.learn(
+            total_timesteps=remaining,
+            callback=callbacks,
+            reset_num_timesteps=done == 0,
+            progress_bar=not args.no_progress,
+            tb_log_name="run",
+        )
+    wall = time.perf_counter() - t0
+    save_checkpoint(model, ckpt)
+    model.save(folder / "final_model.tmp.zip")
+    os.replace(folder / "final_model.tmp.zip", folder / "final_model.zip")
+    if normalize:
+        model.get_vec_normalize_env().save(folder / "vecnormalize.tmp.pkl")
+        os.replace(folder / "vecnormalize.tmp.pkl", folder / "vecnormalize.pkl")
+    info = {
+        "num_timesteps": int(model.num_timesteps),
+        "wall_time_s": wall,
+        "seed": args.seed,
+        "algo": args.algo,
+        "env": args.env,
+    }
+    _atomic_write(folder / "training.json", json.dumps(info, indent=2))
+    print(
+        f"trained {args.algo} on {args.env}: {model.num_timesteps} steps in {wall:.0f} s"
+        f" -> {folder}"
+    )
+    venv.close()
+    eval_env.close()
+    return folder
+
+
+def _action_noise(spec: dict):
+    import numpy as np
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    return NormalActionNoise(np.zeros(3), float(spec.get("sigma", 0.1)) * np.ones(3))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``train.py``."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(argv)
+    try:
+        folder = train(args, argv)
+    except (ValueError, FileNotFoundError, FileExistsError) as exc:
+        print(f"train.py: error: {exc}", file=sys.stderr)
+        return 2
+    if not args.no_final_eval:
+        from agents import evaluate
+
+        return evaluate.main(
+            [
+                "--run",
+                str(folder),
+                "--env",
+                args.env,
+                "--episodes",
+                str(args.final_eval_episodes),
+                "--out",
+                str(folder / "evaluation"),
+            ]
+        )
+    return 0

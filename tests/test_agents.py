@@ -1,0 +1,113 @@
+"""Training (train.py), resume after interruption, and evaluation determinism."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _train(args: list[str], **kw) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.run(
+        [sys.executable, str(ROOT / "train.py"), *args],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        **kw,
+    )
+
+
+SMALL = [
+    "--n-envs",
+    "2",
+    "--no-progress",
+    "--no-final-eval",
+    "--eval-freq",
+    "512",
+    "--eval-episodes",
+    "1",
+    "--save-freq",
+    "512",
+]
+
+
+def test_training_smoke_run_folder(tmp_path):
+    """A few hundred steps in a subprocess: the run folder holds what the README promises."""
+    out = _train(["-n", "1024", "-f", str(tmp_path), "--env-kwargs", "control_period:0.2", *SMALL])
+    assert out.returncode == 0, out.stderr
+    run = tmp_path / "ppo" / "CraneTransport-v0_0"
+    for name in (
+        "config.yml",
+        "args.yml",
+        "command.txt",
+        "final_model.zip",
+        "vecnormalize.pkl",
+        "training.json",
+        "checkpoints/last.zip",
+        "checkpoints/last.json",
+        "best_model.zip",
+    ):
+        assert (run / name).exists(), name
+    assert list((run / "tb").rglob("events.out.tfevents.*")), "no TensorBoard log"
+    assert "control_period: 0.2" in (run / "config.yml").read_text()
+    assert "train.py" in (run / "command.txt").read_text()
+    assert json.loads((run / "training.json").read_text())["num_timesteps"] >= 1024
+    again = _train(["-n", "1024", "-f", str(tmp_path), *SMALL])
+    assert again.returncode == 2 and "--resume" in again.stderr
+
+
+def test_resume_after_interruption(tmp_path):
+    """Kill a run after its first checkpoint; --resume continues from it to the full count."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    args = [sys.executable, str(ROOT / "train.py"), "-n", "200000", "-f", str(tmp_path), *SMALL]
+    proc = subprocess.Popen(
+        args, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+    )
+    last = tmp_path / "ppo" / "CraneTransport-v0_0" / "checkpoints" / "last.json"
+    t0 = time.time()
+    while not last.exists():
+        assert proc.poll() is None, proc.stderr.read().decode()
+        assert time.time() - t0 < 240, "no checkpoint written"
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done = json.loads(last.read_text())["num_timesteps"]
+    assert 0 < done < 200000
+    out = _train(["-n", str(done + 1024), "-f", str(tmp_path), "--resume", *SMALL])
+    assert out.returncode == 0, out.stderr
+    assert "resuming" in out.stdout and f"at {done} " in out.stdout
+    info = json.loads((last.parent.parent / "training.json").read_text())
+    assert info["num_timesteps"] >= done + 1024
+
+
+def test_hyperparams_have_default_block():
+    from agents.train import load_hyperparams
+
+    for algo in ("ppo", "sac", "td3"):
+        hp = load_hyperparams(algo, "crane_env/CraneTransport-v0")
+        assert hp["n_timesteps"] > 0 and "policy" in hp
+
+
+def test_env_kwargs_parsing():
+    from agents.train import parse_env_kwargs
+
+    assert parse_env_kwargs(
+        ["control_period:0.2", "full_state:true", "randomization:held_out"]
+    ) == {
+        "control_period": 0.2,
+        "full_state": True,
+        "randomization": "held_out",
+    }
+    with pytest.raises(ValueError, match="key:value"):
+        parse_env_kwargs(["oops"])
