@@ -275,3 +275,23 @@ def test_observe_kernel_matches_model_points():
         np.testing.assert_allclose(pts[0, :, j], ref[name], rtol=1e-14, atol=1e-12)
     s = m.sensors(x, s_jib=40.0, s_tower=27.0)
     np.testing.assert_allclose(sens[0, 0:3], s["jib_gyro"], atol=1e-15)
+
+
+def test_record_video(tmp_path):
+    """rgb_array frames are fast and valid enough for Gymnasium's RecordVideo."""
+    from gymnasium.wrappers import RecordVideo
+
+    env = gym.make("crane_env/CraneSwayDamping-v0", render_mode="rgb_array", max_episode_steps=20)
+    env = RecordVideo(
+        env, str(tmp_path / "videos"), episode_trigger=lambda e: True, disable_logger=True
+    )
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    for _ in range(20):
+        *_, term, trunc, _ = env.step(np.zeros(3, np.float32))
+        if term or trunc:
+            break
+    env.close()
+    videos = list((tmp_path / "videos").glob("*.mp4"))
+    assert videos and videos[0].stat().st_size > 1000
