@@ -13,6 +13,8 @@
   the same manoeuvre, divided by ours.
 * ``cold_start_s`` / ``warm_start_s``: a fresh process from import to the first
   simulated interval, with an empty / a filled numba cache.
+* ``modal_sweep``: seconds for a sweep of 1000 operating points (rest position,
+  linearisation, eigenproblem, labels, MAC tracking).
 * ``env``: Gymnasium env steps per second (one env, the vector env with
   N = 64), the bare physics over the same simulated time, the env's overhead
   relative to it, and ``Pendulum-v1`` as a reference line.
@@ -170,6 +172,9 @@ def run(quick: bool = False, starts: bool = True) -> dict:
     }
     res["payload_error_m"] = err_ours
     res["baseline_speedup"] = wall_b / wall_ours
+    from crane_env import modal
+
+    res["modal_sweep"] = modal.bench_sweep(100 if quick else 1000)
     res["env"] = run_env(n_steps=300 if quick else 2000, vec_steps=10 if quick else 60)
     if starts:
         with tempfile.TemporaryDirectory() as d:

@@ -230,13 +230,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="shorter runs (for smoke tests)")
     p.set_defaults(func=cmd_bench)
 
-    for module in _EXTRA_COMMANDS:
-        __import__(module, fromlist=["register"]).register(sub)
+    import importlib
+
+    for entry in _EXTRA_COMMANDS:
+        module, _, func = entry.partition(":")
+        getattr(importlib.import_module(module), func or "register")(sub)
     return ap
 
 
-#: Modules that add subcommands through ``register(subparsers)``.
-_EXTRA_COMMANDS: tuple[str, ...] = ("crane_env.modal_cli",)
+#: ``module[:function]`` entries whose function adds subcommands to the subparsers
+#: (default function name: ``register``).
+_EXTRA_COMMANDS: tuple[str, ...] = ("crane_env.modal_cli", "crane_env.virtual:add_campaign_parser")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
