@@ -80,16 +80,16 @@ DEFAULT_WEIGHTS = {
         "progress": 1.0,  # per metre of payload approach to the target
         "time": 0.2,  # per second
         "pendulum": 2.0,  # per second at 1 m equivalent sway amplitude (squared)
-        "structural": 0.5,  # per second at 100 J structural energy
+        "structural": 0.1,  # per second at 100 J structural energy
         "action": 0.01,  # per second at full drive effort (squared)
         "action_rate": 0.05,  # per second at a full-scale change per step (squared)
-        "success": 10.0,  # once, on arrival
+        "success": 50.0,  # once, on arrival
     },
     "sway_damping": {
         "progress": 0.0,
         "time": 0.0,
-        "pendulum": 10.0,
-        "structural": 2.0,
+        "pendulum": 1.0,
+        "structural": 0.05,
         "setpoint": 0.5,  # per second at 1 m payload distance from the set point (squared)
         "action": 0.01,
         "action_rate": 0.05,
@@ -136,6 +136,7 @@ class TaskCore:
         hold_time: float = 3.0,
         dt: float | None = None,
         modal_grid: tuple[int, int] = (8, 8),
+        structural_damping: float = 0.01,
     ) -> None:
         if task not in TASKS:
             raise ValueError(f"task must be one of {TASKS}, got {task!r}")
@@ -198,6 +199,9 @@ class TaskCore:
         if len(modal_grid) != 2 or min(modal_grid) < 2:
             raise ValueError(f"modal_grid must be two node counts >= 2, got {modal_grid}")
         self.modal_grid = (int(modal_grid[0]), int(modal_grid[1]))
+        if not (math.isfinite(structural_damping) and 0.0 <= structural_damping < 1.0):
+            raise ValueError(f"structural_damping must be in [0, 1), got {structural_damping}")
+        self.structural_damping = float(structural_damping)
         self.tol_pos = float(position_tolerance)
         self.tol_sway = float(sway_tolerance)
         self.hold_time = float(hold_time)
@@ -273,6 +277,10 @@ class TaskCore:
         # the modal basis covers the whole trolley travel and hoist range: a policy may go anywhere
         grid = self.modal_grid
         energy = ModalEnergy(model=model, n_trolley=grid[0], n_rope=grid[1])
+        if self.structural_damping > 0.0:  # modal damping of the structural modes, eq. (40)
+            from crane_env.virtual import apply_damping
+
+            apply_damping(model, x_start, l0, {"structural": self.structural_damping})
         x = self._initial_state(rng, model, d, x_start, l0)
         rest_t = model.rest_state(gamma=target[0], x_tr=target[1], l=target[2])
         target_point = model.points(rest_t)["payload"]

@@ -42,6 +42,7 @@ class CraneEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         hold_time: float = 3.0,
         dt: float | None = None,
         modal_grid: tuple[int, int] = (8, 8),
+        structural_damping: float = 0.01,
     ) -> None:
         EzPickle.__init__(
             self,
@@ -58,6 +59,7 @@ class CraneEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             hold_time,
             dt,
             modal_grid,
+            structural_damping,
         )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
@@ -79,6 +81,7 @@ class CraneEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             hold_time,
             dt,
             modal_grid,
+            structural_damping,
         )
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": round(1.0 / control_period)}
@@ -233,7 +236,8 @@ tower foot [m]; default jib tip and tower top), `position_tolerance` [m],
 `sway_tolerance` [m], `hold_time` [s], `dt` (integrator step [s]), `modal_grid`
 (trolley x rope nodes of the interpolated modal basis behind the energy terms,
 over the whole trolley travel and hoist range; default (8, 8), see the README
-for its accuracy).
+for its accuracy), `structural_damping` (modal damping ratio of the structural
+modes, eq. (40), default 0.01; the paper's model itself is undamped).
 
 ## Version History
 
