@@ -1,5 +1,5 @@
 # Two commands do all set-up on a fresh machine (see README):
-#   make run    the main job
+#   make run    the main job: python train.py (train PPO, then the evaluation table)
 #   make test   lint + the default test suite
 # Each creates a local virtual environment in .venv on first use and installs
 # the pinned dependencies into it.
@@ -8,7 +8,7 @@ VENV   ?= .venv
 PY      = $(VENV)/bin/python
 STAMP   = $(VENV)/.installed-test
 
-.PHONY: run test test-slow bench generate clean
+.PHONY: run demo test test-slow bench generate clean
 
 $(STAMP): pyproject.toml requirements/test.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -16,6 +16,9 @@ $(STAMP): pyproject.toml requirements/test.txt
 	touch $(STAMP)
 
 run: $(STAMP)
+	$(PY) train.py
+
+demo: $(STAMP)
 	$(VENV)/bin/crane-env info
 	$(VENV)/bin/crane-env simulate --scenario slew90 --duration 60 --out runs/slew90.csv
 

@@ -5,7 +5,8 @@
 ``agents/hyperparams/ppo.yml`` and ends with the evaluation table of the
 trained policy against the classical baselines.
 
-Run folder ``<log-folder>/<algo>/<EnvName>_<seed>/``:
+Run folder ``<log-folder>/<algo>/<EnvName>_<seed>/`` (``-2``, ``-3``, ... appended
+when it exists; ``--resume`` continues the newest one):
 
 * ``config.yml`` (hyperparameters used), ``args.yml`` (parsed arguments),
   ``command.txt`` (the command line);
@@ -71,10 +72,20 @@ def parse_env_kwargs(items: list[str] | None) -> dict[str, Any]:
     return out
 
 
-def run_folder(log_folder: str, algo: str, env_id: str, seed: int) -> Path:
-    """``<log_folder>/<algo>/<EnvName>_<seed>``."""
+def run_folder(log_folder: str, algo: str, env_id: str, seed: int, resume: bool = False) -> Path:
+    """``<log_folder>/<algo>/<EnvName>_<seed>``, or ``..._<seed>-2``, ``-3``... if taken.
+
+    With ``resume`` the newest existing folder of that seed (to continue it).
+    """
     name = env_id.split("/")[-1]
-    return Path(log_folder) / algo / f"{name}_{seed}"
+    base = Path(log_folder) / algo / f"{name}_{seed}"
+    taken = [base] + [base.with_name(f"{base.name}-{k}") for k in range(2, 1000)]
+    existing = [p for p in taken if (p / "config.yml").exists()]
+    if resume:
+        if not existing:
+            raise FileNotFoundError(f"--resume: no run of {env_id} seed {seed} under {log_folder}")
+        return existing[-1]
+    return next(p for p in taken if not p.exists())
 
 
 def _atomic_write(path: Path, text: str) -> None:
@@ -178,10 +189,8 @@ def train(args: argparse.Namespace, argv: list[str]) -> Path:
 
     if args.env not in crane_env.ENV_IDS:
         raise ValueError(f"unknown env {args.env!r}; registered: {', '.join(crane_env.ENV_IDS)}")
-    folder = run_folder(args.log_folder, args.algo, args.env, args.seed)
+    folder = run_folder(args.log_folder, args.algo, args.env, args.seed, args.resume)
     ckpt = folder / "checkpoints"
-    if folder.exists() and not args.resume and (ckpt / "last.zip").exists():
-        raise FileExistsError(f"{folder} holds a run already: pass --resume to continue it")
     hp = load_hyperparams(args.algo, args.env, args.hyperparams)
     if args.resume and (folder / "config.yml").exists():
         hp = _yaml().safe_load((folder / "config.yml").read_text())
@@ -311,7 +320,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         folder = train(args, argv)
-    except (ValueError, FileNotFoundError, FileExistsError) as exc:
+    except (ValueError, FileNotFoundError) as exc:
         print(f"train.py: error: {exc}", file=sys.stderr)
         return 2
     if not args.no_final_eval:

@@ -63,8 +63,11 @@ def test_training_smoke_run_folder(tmp_path):
     assert "control_period: 0.2" in (run / "config.yml").read_text()
     assert "train.py" in (run / "command.txt").read_text()
     assert json.loads((run / "training.json").read_text())["num_timesteps"] >= 1024
-    again = _train(["-n", "1024", "-f", str(tmp_path), *SMALL])
-    assert again.returncode == 2 and "--resume" in again.stderr
+    again = _train(["-n", "512", "-f", str(tmp_path), *SMALL])
+    assert again.returncode == 0, again.stderr
+    assert (tmp_path / "ppo" / "CraneTransport-v0_0-2" / "final_model.zip").exists()  # new folder
+    missing = _train(["-n", "512", "-f", str(tmp_path / "none"), "--resume", *SMALL])
+    assert missing.returncode == 2 and "--resume" in missing.stderr
 
 
 def test_resume_after_interruption(tmp_path):
@@ -111,3 +114,41 @@ def test_env_kwargs_parsing():
     }
     with pytest.raises(ValueError, match="key:value"):
         parse_env_kwargs(["oops"])
+
+
+def test_evaluation_is_deterministic():
+    """Same seeds, same numbers; records follow the documented JSON schema."""
+    from agents import evaluate
+    from agents.baselines import make_baseline
+
+    pols = [make_baseline("trapezoid"), make_baseline("ZV-modal")]
+    kw = {"episodes": 1, "seed": 7, "ranges": ("train",), "env_kwargs": {"max_episode_steps": 300}}
+    a, _ = evaluate.evaluate(pols, "crane_env/CraneTransport-v0", **kw)
+    b, _ = evaluate.evaluate(pols, "crane_env/CraneTransport-v0", **kw)
+    assert a == b
+    keys = {
+        "policy",
+        "range",
+        "transport_time_s",
+        "residual_sway_m",
+        "residual_sway_m_worst",
+        "peak_sway_m",
+        "jib_tip_rms_m",
+        "success_rate",
+    }
+    for rec in a:
+        assert keys <= set(rec)
+    # shaping on the pendulum frequency leaves far less residual sway than the bare trapezoid
+    assert a[1]["residual_sway_m"] < 0.5 * a[0]["residual_sway_m"]
+
+
+def test_evaluate_cli_json(capsys):
+    from agents import evaluate
+
+    rc = evaluate.main(
+        ["--policies", "trapezoid", "--episodes", "1", "--ranges", "held_out", "--json"]
+    )
+    assert rc == 0
+    recs = json.loads(capsys.readouterr().out)
+    assert recs[0]["policy"] == "trapezoid" and recs[0]["range"] == "held_out"
+    assert evaluate.main(["--policies", "nonsense", "--episodes", "1"]) == 2

@@ -1,0 +1,59 @@
+"""Classical baselines with the RL policies' interface (:class:`agents.policy.Policy`).
+
+* :class:`TrapezoidPolicy`: operator-style time-optimal trapezoids, no sway control.
+* :class:`ShaperPolicy`: ZV, ZVD, EI input shapers on the trapezoids, designed on
+  the rigid pendulum frequency or on the elastic model's modal frequencies.
+* :class:`LQRPolicy`: gain-scheduled LQR on the shared linearisation, tracking a
+  trapezoidal reference.
+
+:func:`baseline_policies` returns one of each (the evaluation's default set);
+:func:`make_baseline` builds one by name (``"trapezoid"``, ``"ZV-rigid"``, ...,
+``"EI-modal"``, ``"LQR"``).
+"""
+
+from __future__ import annotations
+
+from agents.baselines.lqr import LQRPolicy
+from agents.baselines.shapers import (
+    FREQUENCY_SOURCES,
+    SHAPERS,
+    GridShaper,
+    ShaperPolicy,
+    grid_shaper,
+    vibration_ratio,
+)
+from agents.baselines.trapezoid import TrapezoidPolicy
+
+BASELINE_NAMES = (
+    ("trapezoid",) + tuple(f"{s}-{src}" for src in FREQUENCY_SOURCES for s in SHAPERS) + ("LQR",)
+)
+
+
+def make_baseline(name: str):
+    """A fresh baseline policy by name (see :data:`BASELINE_NAMES`)."""
+    if name == "trapezoid":
+        return TrapezoidPolicy()
+    if name == "LQR":
+        return LQRPolicy()
+    shaper, _, source = name.partition("-")
+    if shaper in SHAPERS and source in FREQUENCY_SOURCES:
+        return ShaperPolicy(shaper, source)
+    raise ValueError(f"unknown baseline {name!r}; known: {list(BASELINE_NAMES)}")
+
+
+def baseline_policies() -> list:
+    """All baselines of :data:`BASELINE_NAMES`, freshly constructed."""
+    return [make_baseline(n) for n in BASELINE_NAMES]
+
+
+__all__ = [
+    "BASELINE_NAMES",
+    "GridShaper",
+    "LQRPolicy",
+    "ShaperPolicy",
+    "TrapezoidPolicy",
+    "baseline_policies",
+    "grid_shaper",
+    "make_baseline",
+    "vibration_ratio",
+]

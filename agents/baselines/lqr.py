@@ -1,0 +1,302 @@
+"""Gain-scheduled LQR on the shared linearisation, tracking a trapezoidal reference.
+
+Design model
+------------
+At an operating point (payload from the context, trolley position ``x_tr``,
+rope length ``l``) :func:`crane_env.modal.modal_analysis` gives the position
+of rest (38), the linearisation (39) ``M q_dd + K q = B q_dd_a`` and its
+mass-normalised modes. The default observation measures the drives
+(positions, speeds) and the upper rope angles ``phi_x, phi_y`` with their
+rates, not the structure nor the sling. The controller is therefore designed
+on a *modally reduced* model: the three drives as double integrators
+(input: drive accelerations) plus the two pendulum modes of the elastic
+model, the lowest slewing and the lowest radial one,
+
+.. math:: \\ddot\\eta_k + \\omega_k^2 \\eta_k = \\hat{\\mathbf q}_k^T \\mathbf B\\,
+   \\ddot{\\mathbf q}_a ,
+
+with the elastic frequencies ``omega_k`` and input participations of the
+full model (so the slewing pendulum is designed at its lowered frequency);
+the structural modes and the double pendulum (5-10x faster) are truncated.
+The modal coordinates are estimated by a steady-state Kalman filter of the
+two pendulum modes (known input: the applied drive accelerations) from the
+measured rope angles and rates, ``phi - phi_0 = phi_hat_k eta_k``
+(``phi_0``: rope angle at rest). Its deliberately slow tuning (angle and
+rate "noise" 0.1 rad, 0.1 rad/s against 0.01 rad/s^2 process noise) keeps
+the tower-torsion mode (about 4 rad/s, also seen in ``phi_x``) out of the
+loop: with raw rope-angle feedback the undamped torsion mode of the full
+linearisation is driven unstable (growth about 1 1/s); with the filter its
+growth rate on the full 26-state undamped linearisation is at most about
+0.03 1/s (spectral radius <= 1.0033 per 0.1 s at the points checked), slow
+against an episode, and below the decay of 1 % structural damping.
+
+Control law
+-----------
+State ``z = [e_gamma, e_x, e_l, de_gamma, de_x, de_l, eta_s, deta_s, eta_r,
+deta_r]`` with ``e`` the drive position relative to the target (error
+coordinates). A discrete LQR (:func:`scipy.linalg.solve_discrete_are`, ZOH
+discretisation at the control period) gives ``K``; the command is
+
+.. math:: u = a_{ref} - K (z - z_{ref}), \\qquad
+   \\text{action} = \\mathrm{clip}(u / a_{max}, -1, 1),
+
+where the reference ``(e_ref, de_ref, a_ref)`` is a trapezoid from start to
+target using ``accel_fraction`` of the acceleration and ``speed_fraction``
+of the speed limits (the remaining authority is for the feedback, and the
+speed-limited reference keeps the drives off their speed limits), with zero
+pendulum reference. Without a reference an LQR started 30 m from its target
+would saturate and hit the speed limits; with it the error stays small and
+the linear design applies. After the reference ends, the LQR regulates to
+the target at rest.
+
+Weights (Bryson's rule, in metres at the payload): 1 m of tangential error
+(``x_tr e_gamma``), trolley or hoist error; 1 m/s of drive speed; 0.1 m of
+payload sway displacement ``(l + l_dp) phi``; full-scale action.
+
+Scheduling
+----------
+Gains are designed at reset on a grid over the episode's trolley range
+(3 nodes) and rope range (5 geometric nodes) for its payload, and
+interpolated bilinearly at the measured ``x_tr`` and ``l`` (clamped to the
+grid).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.linalg as sla
+
+from agents.baselines.trapezoid import integrate_profile, stack_profiles, trapezoid_profiles
+from agents.policy import EpisodeContext
+from crane_env.modal import modal_analysis
+from crane_env.model import CraneModel
+
+#: Observation indices (crane_env.envs.core.OBS_FIELDS) the LQR uses.
+OBS_ERR = (0, 3, 6)  # gamma_error [rad], x_tr_error [m], l_error [m]
+OBS_VEL = (1, 4, 7)  # gamma_dot [rad/s], x_tr_dot [m/s], l_dot [m/s]
+OBS_PHI = (8, 9)  # phi_x, phi_y [rad]
+OBS_PHID = (10, 11)  # phi_x_dot, phi_y_dot [rad/s]
+OBS_XTR, OBS_L = 2, 5
+
+
+def reduced_model(
+    model: CraneModel, x_tr: float, l: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Continuous reduced design model at one operating point.
+
+    Returns
+    -------
+    A, B
+        (10, 10) and (10, 3) of ``dz/dt = A z + B u`` (state order in the module
+        docstring; u: drive accelerations [rad/s^2, m/s^2, m/s^2]).
+    phi_hat
+        (2,) rope-angle entry of the slewing (phi_x) and radial (phi_y)
+        pendulum mode shapes [rad per modal unit].
+    phi0
+        (2,) rope angles phi_x, phi_y at rest [rad].
+    """
+    res = modal_analysis(model, float(x_tr), float(l), check=False)
+    A = np.zeros((10, 10))
+    B = np.zeros((10, 3))
+    A[0:3, 3:6] = np.eye(3)
+    B[3:6] = np.eye(3)
+    phi_hat = np.empty(2)
+    for j, (direction, row) in enumerate((("slewing", 6), ("radial", 7))):
+        k = int(res.modes(direction=direction, kind="pendulum")[0])
+        shape = res.shapes[:, k]
+        i = 6 + 2 * j
+        A[i, i + 1] = 1.0
+        A[i + 1, i] = -(res.omega[k] ** 2)
+        B[i + 1] = shape @ res.linear.B
+        phi_hat[j] = shape[row]
+    return A, B, phi_hat, res.x0[6:8].copy()
+
+
+def discretise(A: np.ndarray, B: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order-hold discretisation at the control period ``T`` [s]."""
+    n, m = B.shape
+    E = sla.expm(np.block([[A, B], [np.zeros((m, n + m))]]) * T)
+    return E[:n, :n], E[:n, n:]
+
+
+class LQRPolicy:
+    """Gain-scheduled discrete LQR tracking a trapezoidal reference (see module docstring).
+
+    Parameters
+    ----------
+    accel_fraction, speed_fraction
+        Share of the drive acceleration and speed limits the reference uses.
+    sway_weight
+        Payload sway displacement [m] that costs as much as 1 m of position error.
+    position_weight, speed_weight
+        Position error [m] and speed [m/s] scales of Bryson's rule.
+    n_trolley, n_rope
+        Scheduling grid nodes over the episode's trolley and rope ranges.
+    name
+        Policy name.
+
+    Attributes
+    ----------
+    nodes_x, nodes_l
+        Scheduling grid [m] after :meth:`reset`.
+    schedule
+        Per grid node (n_trolley, n_rope, ...): ``K`` (3, 10) LQR gains, ``L``,
+        ``Ao``, ``Bo``, ``C`` of the pendulum observer, ``phi0`` rope angles at rest.
+    spectral_radius
+        (n_trolley, n_rope) largest closed-loop eigenvalue modulus of the design model.
+    """
+
+    def __init__(
+        self,
+        accel_fraction: float = 0.6,
+        speed_fraction: float = 0.9,
+        sway_weight: float = 0.1,
+        position_weight: float = 1.0,
+        speed_weight: float = 1.0,
+        n_trolley: int = 3,
+        n_rope: int = 5,
+        process_noise: float = 0.01,
+        angle_noise: float = 0.1,
+        rate_noise: float = 0.1,
+        name: str = "LQR",
+    ) -> None:
+        self.name = name
+        self.accel_fraction = accel_fraction
+        self.speed_fraction = speed_fraction
+        self.sway_weight = float(sway_weight)
+        self.position_weight = float(position_weight)
+        self.speed_weight = float(speed_weight)
+        self.n_trolley = int(n_trolley)
+        self.n_rope = int(n_rope)
+        self.process_noise = float(process_noise)
+        self.angle_noise = float(angle_noise)
+        self.rate_noise = float(rate_noise)
+        self._k = 0
+
+    # ---------------------------------------------------------------- design
+    def weights(self, x_tr: float, L: float) -> tuple[np.ndarray, np.ndarray]:
+        """Q (10, 10) and R (3, 3) at trolley position ``x_tr`` and pendulum length ``L``."""
+        r = max(x_tr, 1.0)  # [m] radius converting slewing angles to payload metres
+        sp = self.position_weight
+        sv = self.speed_weight
+        q = np.array([
+            (r / sp) ** 2, 1 / sp**2, 1 / sp**2,
+            (r / sv) ** 2, 1 / sv**2, 1 / sv**2,
+            0.0, 0.0, 0.0, 0.0,
+        ])  # fmt: skip
+        Q = np.diag(q)
+        R = np.diag(1.0 / self._a_max**2)
+        return Q, R
+
+    def design(self, model: CraneModel, x_tr: float, l: float, T: float) -> dict:
+        """Discrete LQR and pendulum observer at one operating point.
+
+        Returns
+        -------
+        dict
+            ``K`` (3, 10) on the reduced state, ``L`` (4, 4) Kalman gain of the
+            pendulum observer, ``Ao`` (4, 4), ``Bo`` (4, 3), ``C`` (4, 4) of the
+            pendulum part (measured ``[phi_x - phi0_x, phi_x_dot, phi_y - phi0_y,
+            phi_y_dot]``), ``phi0`` (2,), ``Ad``, ``Bd`` and the closed-loop
+            eigenvalues ``eig`` of the design model under state feedback.
+        """
+        A, B, phi_hat, phi0 = reduced_model(model, x_tr, l)
+        Ad, Bd = discretise(A, B, T)
+        L = l + model.op.sling_length if model.op.payload_mass > 0 else l
+        Q, R = self.weights(x_tr, L)
+        w_p = math.sqrt(model.params.g / L)
+        # sway cost on the payload displacement relative to the trolley, L phi [m]
+        for j in range(2):
+            i = 6 + 2 * j
+            c = L * phi_hat[j] / self.sway_weight
+            Q[i, i] = c**2
+            Q[i + 1, i + 1] = (c / w_p) ** 2
+        P = sla.solve_discrete_are(Ad, Bd, Q, R)
+        K = np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad)
+        eig = np.linalg.eigvals(Ad - Bd @ K)
+        # steady-state Kalman filter of the two pendulum modes (drives are measured exactly)
+        Ao, Bo = Ad[6:, 6:], Bd[6:]
+        C = np.diag([phi_hat[0], phi_hat[0], phi_hat[1], phi_hat[1]])
+        s_acc = self.process_noise * np.abs(np.array([phi_hat[0], phi_hat[1]])) ** -1
+        W = np.diag([(0.5 * T**2 * s_acc[0]) ** 2, (T * s_acc[0]) ** 2,
+                     (0.5 * T**2 * s_acc[1]) ** 2, (T * s_acc[1]) ** 2])  # fmt: skip
+        V = np.diag(np.array([self.angle_noise, self.rate_noise] * 2) ** 2)
+        S = sla.solve_discrete_are(Ao.T, C.T, W, V)
+        Lk = S @ C.T @ np.linalg.inv(C @ S @ C.T + V)
+        return {"K": K, "L": Lk, "Ao": Ao, "Bo": Bo, "C": C, "phi0": phi0,
+                "Ad": Ad, "Bd": Bd, "eig": eig}  # fmt: skip
+
+    def reset(self, context: EpisodeContext) -> None:
+        """Design the reference and the gain schedule of the episode."""
+        self._a_max = np.asarray(context.a_max, float)
+        T = context.control_period
+        model = context.model
+        p = model.params
+        s, t = np.asarray(context.start, float), np.asarray(context.target, float)
+        xs = sorted((s[1], t[1]))
+        ls = sorted((s[2], t[2]))
+        xs = (max(xs[0], p.trolley.min_position), min(xs[1], p.trolley.max_position))
+        ls = (max(ls[0], p.hoist.min_position), min(ls[1], p.hoist.max_position))
+        nx = self.n_trolley if xs[1] - xs[0] > 0.5 else 1
+        nl = self.n_rope if ls[1] - ls[0] > 0.5 else 1
+        self.nodes_x = np.linspace(xs[0], xs[1], nx)
+        self.nodes_l = np.geomspace(ls[0], ls[1], nl)
+        keys = ("K", "L", "Ao", "Bo", "C", "phi0")
+        designs = [[self.design(model, x, l, T) for l in self.nodes_l] for x in self.nodes_x]
+        self.schedule = {k: np.array([[d[k] for d in row] for row in designs]) for k in keys}
+        self.spectral_radius = np.array(
+            [[np.max(np.abs(d["eig"])) for d in row] for row in designs]
+        )
+        profiles = trapezoid_profiles(context, self.accel_fraction, self.speed_fraction)
+        table = stack_profiles(profiles)
+        pos, vel = integrate_profile(table, s, T)
+        err = pos - t
+        err[:, 0] = (err[:, 0] + np.pi) % (2.0 * np.pi) - np.pi
+        self.ref_acc = table
+        self.ref_err = err
+        self.ref_vel = vel
+        self.eta = np.zeros(4)  # predicted pendulum modal state [eta_s, deta_s, eta_r, deta_r]
+        self._k = 0
+
+    # ------------------------------------------------------------------- act
+    def scheduled(self, x_tr: float, l: float) -> dict[str, np.ndarray]:
+        """Design matrices interpolated bilinearly at (x_tr, l) [m] (clamped to the grid)."""
+
+        def cell(nodes: np.ndarray, v: float) -> tuple[int, int, float]:
+            if len(nodes) == 1:
+                return 0, 0, 0.0
+            v = min(max(v, nodes[0]), nodes[-1])
+            i = int(min(np.searchsorted(nodes, v, side="right") - 1, len(nodes) - 2))
+            return i, i + 1, (v - nodes[i]) / (nodes[i + 1] - nodes[i])
+
+        i0, i1, a = cell(self.nodes_x, x_tr)
+        j0, j1, b = cell(self.nodes_l, l)
+        out = {}
+        for k, G in self.schedule.items():
+            out[k] = ((1 - a) * (1 - b) * G[i0, j0] + a * (1 - b) * G[i1, j0]
+                      + (1 - a) * b * G[i0, j1] + a * b * G[i1, j1])  # fmt: skip
+        return out
+
+    def act(self, obs: np.ndarray, info: dict) -> np.ndarray:
+        """Normalised drive accelerations for the current observation."""
+        o = np.asarray(obs, float)
+        k = self._k
+        self._k += 1
+        n = len(self.ref_acc)
+        kk = min(k, n)
+        a_ref = self.ref_acc[k] if k < n else np.zeros(3)
+        d = self.scheduled(o[OBS_XTR], o[OBS_L])
+        y = np.array([o[OBS_PHI[0]] - d["phi0"][0], o[OBS_PHID[0]],
+                      o[OBS_PHI[1]] - d["phi0"][1], o[OBS_PHID[1]]])  # fmt: skip
+        eta = self.eta + d["L"] @ (y - d["C"] @ self.eta)  # measurement update
+        z = np.empty(10)
+        z[0:3] = o[list(OBS_ERR)] - self.ref_err[kk]
+        z[0] = (z[0] + np.pi) % (2.0 * np.pi) - np.pi
+        z[3:6] = o[list(OBS_VEL)] - self.ref_vel[kk]
+        z[6:10] = eta
+        u = a_ref - d["K"] @ z
+        action = np.clip(u / self._a_max, -1.0, 1.0)
+        self.eta = d["Ao"] @ eta + d["Bo"] @ (action * self._a_max)  # time update
+        return action.astype(np.float32)

@@ -1,0 +1,257 @@
+"""Classical baselines: shaper algebra, drive limits, and physics-level checks in the env.
+
+Residual sway is measured on the *true* episode model after all drives have
+stopped: the states over a 20 s window (> 2 pendulum periods) are projected
+on the modes of the linearisation at the final operating point, and the
+energy ``E`` of the lowest slewing (or radial) pendulum mode is turned into
+the equivalent payload sway amplitude ``A = sqrt(2 E L / (m g))`` [m] (a
+simple pendulum of length L = l + l_dp and mass m = payload + hook holding
+E; the env's ``info["sway_m"]`` uses the same scale for all pendulum modes).
+The structure is undamped, so the modal energy after arrival is constant up
+to nonlinear exchange; the window mean removes that ripple.
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import crane_env  # noqa: F401  (registers the envs)
+from agents.baselines import BASELINE_NAMES, make_baseline
+from agents.baselines.lqr import LQRPolicy
+from agents.baselines.shapers import (
+    ShaperPolicy,
+    ei,
+    grid_shaper,
+    vibration_ratio,
+    zv,
+    zvd,
+)
+from agents.baselines.trapezoid import TrapezoidPolicy, integrate_profile
+from agents.policy import Policy, context_from_env
+from crane_env.envs.randomization import STIFFNESS_KEYS
+from crane_env.modal import modal_analysis
+
+#: The issue's reference operating point: 1200 kg at 30 m, 20 m rope, 90 degree slew.
+ISSUE_POINT = {
+    "payload_mass": 1200.0, "hook_mass": 150.0, "sling_length": 2.0,
+    "rope_length": 20.0, "rope_target": 20.0,
+    "trolley_start": 30.0, "trolley_target": 30.0,
+    "slewing_target": math.pi / 2, "initial_sway": 0.0,
+    **{k: 1.0 for k in STIFFNESS_KEYS},
+}  # fmt: skip
+WINDOW = 20.0  # [s] measuring window after the drives stop
+
+
+def _env(fixed: dict):
+    return gym.make(
+        "crane_env/CraneTransport-v0", randomization=fixed, hold_time=1e6, max_episode_steps=10**5
+    )
+
+
+def residual_sway(policy, fixed: dict, direction: str = "slewing") -> float:
+    """Equivalent residual sway amplitude [m] of one pendulum direction (module docstring)."""
+    env = _env(fixed)
+    obs, info = env.reset(seed=0)
+    ctx = context_from_env(env)
+    policy.reset(ctx)
+    ep = env.unwrapped.episode
+    n_move = len(policy.table)
+    X = []
+    for k in range(n_move + round(WINDOW / ctx.control_period)):
+        a = policy.act(obs, info)
+        assert np.all(np.abs(a) <= 1.0)
+        obs, _, term, _, info = env.step(a)
+        assert not term and "sway_m" in info
+        if k >= n_move:
+            X.append(ep.x.copy())
+    X = np.array(X)
+    assert np.allclose(X[:, 23:26], 0.0)  # drives at rest over the window
+    np.testing.assert_allclose(X[-1, 11:13], ctx.target[1:], atol=1e-9)
+    m = ep.model
+    res = modal_analysis(m, float(X[0, 11]), float(X[0, 12]), check=False)
+    P = res.linear.M @ res.shapes
+    k = res.modes(direction=direction, kind="pendulum")[0]
+    eta = (X[:, :10] - res.x0[:10]) @ P[:, k]
+    etad = X[:, 13:23] @ P[:, k]
+    E = 0.5 * (etad**2 + res.omega[k] ** 2 * eta**2)  # [J]
+    L = X[0, 12] + m.op.sling_length
+    mass = m.op.payload_mass + m.op.hook_mass
+    return math.sqrt(2.0 * float(E.mean()) * L / (mass * m.params.g))
+
+
+# ------------------------------------------------------------------ shaper algebra
+@pytest.mark.parametrize("zeta", [0.0, 0.05])
+def test_shaper_sequences(zeta):
+    w = 0.66  # [rad/s]
+    for t, a in (zv(w, zeta), zvd(w, zeta), ei(w, zeta)):
+        assert np.all(a > 0) and a.sum() == pytest.approx(1.0, abs=1e-15)
+        assert np.all(np.diff(t) > 0) and t[0] == 0.0
+    # ZV and ZVD: zero residual vibration at the design frequency (analytic, to rounding)
+    assert vibration_ratio(*zv(w, zeta), w, zeta) < 1e-14
+    assert vibration_ratio(*zvd(w, zeta), w, zeta) < 1e-14
+    # ZVD: zero derivative too (central difference of V at +-0.1 %: O(h^2) = 1e-6)
+    h = 1e-3 * w
+    t, a = zvd(w, zeta)
+    assert (vibration_ratio(t, a, w + h, zeta) - vibration_ratio(t, a, w - h, zeta)) / (
+        2 * h
+    ) == pytest.approx(0.0, abs=1e-2)
+    if zeta == 0.0:
+        # the textbook formulas: V_ZV(r) = |cos(pi r / 2)|, V_ZVD = cos^2, r = omega / omega_d
+        r = np.linspace(0.5, 1.5, 11)
+        np.testing.assert_allclose(
+            vibration_ratio(*zv(w), r * w), np.abs(np.cos(np.pi * r / 2)), atol=1e-12
+        )
+        np.testing.assert_allclose(
+            vibration_ratio(*zvd(w), r * w), np.cos(np.pi * r / 2) ** 2, atol=1e-12
+        )
+        # EI: 5 % at the design frequency, <= 5 % over a band wider than ZVD's
+        t, a = ei(w)
+        assert vibration_ratio(t, a, w) == pytest.approx(0.05, abs=1e-12)
+        band = np.linspace(0.81, 1.19, 39) * w  # EI's 5 % band: about +-19.5 %
+        assert np.all(vibration_ratio(t, a, band) <= 0.05 + 1e-12)
+        assert np.max(vibration_ratio(*zvd(w), band)) > 0.05
+
+
+@pytest.mark.parametrize("kind", ["ZV", "ZVD", "EI"])
+@pytest.mark.parametrize("w", [0.6638, 1.18, 2.0])
+def test_grid_shapers(kind, w):
+    T = 0.1
+    sh = grid_shaper(kind, w, T)
+    assert sh.delays.dtype.kind == "i" and sh.delays[0] == 0
+    assert np.all(sh.amps > 0) and sh.amps.sum() == pytest.approx(1.0, abs=1e-14)
+    cont = {"ZV": zv, "ZVD": zvd, "EI": ei}[kind](w)
+    # on-grid design: at most one (ZV) or two (ZVD, EI) intervals longer than continuous
+    assert cont[0][-1] <= sh.duration <= cont[0][-1] + 2 * T + 1e-12
+    if kind in ("ZV", "ZVD"):
+        assert sh.vibration_ratio(w) < 1e-12  # exact on the grid, no rounding error
+        assert sh.design_error == 0.0
+    else:
+        # linear fractional delay: |dV| <= sum_j A_j f(1-f)(w T)^2 / 2 <= (w T)^2 / 8
+        assert sh.design_error <= (w * T) ** 2 / 8 + 1e-15
+        assert sh.vibration_ratio(w) == pytest.approx(0.05, abs=(w * T) ** 2 / 8)
+    # shaping a unit step keeps the final value and the bounds
+    y = sh.shape(np.ones(100))
+    assert np.all((y >= 0) & (y <= 1 + 1e-15)) and y[99] == pytest.approx(1.0)
+
+
+def test_policies_share_the_interface():
+    for name in BASELINE_NAMES:
+        p = make_baseline(name)
+        assert isinstance(p, Policy) and p.name == name
+
+
+def test_profiles_respect_limits_and_reach_target():
+    fixed = {**ISSUE_POINT, "trolley_target": 10.0, "rope_target": 8.0,
+             "slewing_target": -1.2}  # fmt: skip
+    env = _env(fixed)
+    env.reset(seed=0)
+    ctx = context_from_env(env)
+    for p in [TrapezoidPolicy()] + [ShaperPolicy(s, f) for s in ("ZV", "ZVD", "EI")
+                                    for f in ("rigid", "modal")]:  # fmt: skip
+        p.reset(ctx)
+        assert np.all(np.abs(p.table) <= ctx.a_max * (1 + 1e-12))
+        pos, vel = integrate_profile(p.table, ctx.start, ctx.control_period)
+        assert np.all(np.abs(vel) <= ctx.v_max * (1 + 1e-12))
+        np.testing.assert_allclose(pos[-1], ctx.target, atol=1e-9)
+        np.testing.assert_allclose(vel[-1], 0.0, atol=1e-12)
+    # in the env the trapezoid's drives end exactly on target, at rest
+    p = TrapezoidPolicy()
+    obs, info = env.reset(seed=0)
+    p.reset(ctx)
+    for _ in range(len(p.table)):
+        obs, _, _, _, info = env.step(p.act(obs, info))
+    assert not info["saturated"]
+    np.testing.assert_allclose(obs[[0, 3, 6, 1, 4, 7]], 0.0, atol=1e-5)  # float32 obs
+
+
+# ---------------------------------------------------------------- physics checks
+def test_zv_on_modal_slewing_frequency_beats_rigid_issue_point():
+    """The issue's check at its operating point (full speed: 0.084 rad/s, 2.5 m/s at 30 m).
+
+    Measured: unshaped 2.99 m, ZV-rigid 0.471 m, ZV-modal 0.449 m. The modal
+    slewing pendulum is 0.59 % below sqrt(g / (l + l_dp)) here, so the linear
+    frequency-error residual of ZV-rigid is only |cos(pi r / 2)| = 0.9 % of
+    the unshaped sway (about 3 cm); both shapers keep about 0.45 m from the
+    rotating-frame terms (centripetal x_tr gamma_dot^2 = 0.21 m/s^2,
+    Coriolis) that no shaper designed on the linearisation at rest cancels.
+    The margin modal < rigid is 5 %, deterministic.
+    """
+    unshaped = residual_sway(TrapezoidPolicy(), ISSUE_POINT)
+    rigid = residual_sway(ShaperPolicy("ZV", "rigid"), ISSUE_POINT)
+    modal = residual_sway(ShaperPolicy("ZV", "modal"), ISSUE_POINT)
+    assert modal < rigid < unshaped / 3
+    assert unshaped > 2.0  # [m] a 90 degree slew at full speed leaves metres of sway
+
+
+def test_zv_on_modal_slewing_frequency_beats_rigid_where_elasticity_matters():
+    """Heavy payload (load-chart limit at 30 m), short rope, half slewing speed.
+
+    The slewing pendulum is 2.4 % below the rigid frequency at 1900 kg, 30 m,
+    l = 5 m (ZV-rigid's linear residual: 3.8 % of unshaped); half speed cuts
+    the rotating-frame terms (~ gamma_dot^2) to a quarter. Measured: unshaped
+    1.47 m, ZV-rigid 0.128 m, ZV-modal 0.028 m: the modal design wins by 4.6x.
+    """
+    fixed = {**ISSUE_POINT, "payload_mass": 1900.0, "rope_length": 5.0, "rope_target": 5.0}
+    unshaped = residual_sway(TrapezoidPolicy(speed_fraction=0.5), fixed)
+    rigid = residual_sway(ShaperPolicy("ZV", "rigid", speed_fraction=0.5), fixed)
+    modal = residual_sway(ShaperPolicy("ZV", "modal", speed_fraction=0.5), fixed)
+    assert modal < 0.5 * rigid
+    assert rigid < unshaped / 3
+
+
+@pytest.mark.parametrize("scale", [0.8, 1.2])
+def test_zvd_and_ei_robust_to_frequency_error(scale):
+    """Shapers designed 20 % off the modal slewing frequency, issue point.
+
+    Measured (x0.8 / x1.2): ZV 0.681 / 1.095 m, ZVD 0.356 / 0.488 m, EI
+    0.249 / 0.366 m. Linear theory: V_ZV = 0.31 / 0.26, V_ZVD = 0.10 / 0.07.
+    """
+    zv_ = residual_sway(ShaperPolicy("ZV", "modal", frequency_scale=scale), ISSUE_POINT)
+    zvd_ = residual_sway(ShaperPolicy("ZVD", "modal", frequency_scale=scale), ISSUE_POINT)
+    ei_ = residual_sway(ShaperPolicy("EI", "modal", frequency_scale=scale), ISSUE_POINT)
+    assert zvd_ < 0.7 * zv_
+    assert ei_ < 0.7 * zv_
+
+
+def test_lqr_design_is_stable():
+    env = _env({**ISSUE_POINT, "trolley_target": 10.0, "rope_target": 8.0})
+    env.reset(seed=0)
+    p = LQRPolicy()
+    p.reset(context_from_env(env))
+    assert p.spectral_radius.shape == (3, 5)
+    assert np.all(p.spectral_radius < 0.995)  # design model, discrete: |z| < 1 with margin
+    d = p.design(context_from_env(env).model, 20.0, 10.0, 0.1)
+    assert np.max(np.abs(np.linalg.eigvals(d["Ao"] - d["Ao"] @ d["L"] @ d["C"]))) < 1.0
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_lqr_transports_with_less_sway_than_trapezoid(seed):
+    """Training-range episodes: the LQR arrives (env success) with little residual sway.
+
+    Measured (seeds 0, 1, 2): LQR arrives after 41.9 / 57.7 / 47.1 s with
+    info["sway_m"] 0.038 / 0.016 / 0.010 m; the trapezoid (16.0 / 26.7 / 24.2 s)
+    leaves 0.87 / 3.07 / 2.71 m (mean over 10 s after its profile).
+    """
+    env = gym.make("crane_env/CraneTransport-v0", max_episode_steps=1500)
+    obs, info = env.reset(seed=seed)
+    p = LQRPolicy()
+    p.reset(context_from_env(env))
+    for _ in range(1500):
+        obs, _, term, trunc, info = env.step(p.act(obs, info))
+        if term or trunc:
+            break
+    assert info["success"], info.get("termination_reason")
+    lqr_sway = info["sway_m"]
+    obs, info = env.reset(seed=seed)
+    t = TrapezoidPolicy()
+    t.reset(context_from_env(env))
+    sway = []
+    for k in range(len(t.table) + 100):
+        obs, _, term, _, info = env.step(t.act(obs, info))
+        if k >= len(t.table):
+            sway.append(info["sway_m"])
+    assert lqr_sway < 0.1 < np.mean(sway)
