@@ -51,6 +51,9 @@ class SB3Policy:
         self.model = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo].load(path, device="cpu")
         self.obs_rms = None
         vn = folder / "vecnormalize.pkl"
+        if path.name == "best_model.zip" and (folder / "best_vecnormalize.pkl").exists():
+            vn = folder / "best_vecnormalize.pkl"  # the statistics saved with the best model
+        self.env_kwargs = _run_env_kwargs(folder)
         if vn.exists():
             import pickle
 
@@ -73,6 +76,18 @@ class SB3Policy:
             )
         a, _ = self.model.predict(o.astype(np.float32), deterministic=True)
         return np.asarray(a, dtype=np.float32)
+
+
+def _run_env_kwargs(folder: Path) -> dict:
+    """Env kwargs a run was trained with (``config.yml``), without its randomisation range."""
+    cfg = folder / "config.yml"
+    if not cfg.exists():
+        return {}
+    import yaml
+
+    kw = dict((yaml.safe_load(cfg.read_text()) or {}).get("env_kwargs") or {})
+    kw.pop("randomization", None)
+    return kw
 
 
 def _algo_of(folder: Path) -> str:
@@ -133,7 +148,8 @@ def run_episode(env, policy, seed: int, keep_trace: bool = False) -> EpisodeResu
             success = bool(info.get("success", False))
             break
     ep = u.episode
-    t_transport = n * dt - (core.hold_time if success else 0.0)
+    # arrival: the step at which the final hold window began (it ends with the termination)
+    t_transport = n * dt - (core.hold_time - dt if success else 0.0)
     # residual sway: continue with the drives braked to rest, measure the payload's swing
     model = ep.model
     x = ep.x.copy()
@@ -350,18 +366,27 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true", help="print the records as JSON")
     ap.add_argument("--plots", metavar="DIR", default=None)
     ap.add_argument("--out", metavar="PREFIX", default=None, help="write PREFIX.json and PREFIX.md")
+    ap.add_argument("--env-kwargs", nargs="*", default=None, metavar="KEY:VALUE",
+                    help="env kwargs (RL runs bring their own from config.yml)")  # fmt: skip
     args = ap.parse_args(argv)
     try:
         names = BASELINE_NAMES if args.policies is None else args.policies
         pols = build_policies(list(names), args.run, args.pretrained, args.env)
+        env_kwargs = {}
+        for pol in pols:  # RL policies carry the env kwargs they were trained with
+            kw = getattr(pol, "env_kwargs", {})
+            if env_kwargs and kw and kw != env_kwargs:
+                raise ValueError(
+                    f"policies were trained on different env kwargs: {env_kwargs} vs {kw}"
+                )
+            env_kwargs = env_kwargs or kw
+        from agents.train import parse_env_kwargs
+
+        env_kwargs.update(parse_env_kwargs(args.env_kwargs))
         records, traces = evaluate(
-            pols,
-            args.env,
-            args.episodes,
-            args.seed,
-            args.ranges,
-            keep_traces=args.plots is not None,
-        )
+            pols, args.env, args.episodes, args.seed, args.ranges,
+            keep_traces=args.plots is not None, env_kwargs=env_kwargs,
+        )  # fmt: skip
     except (ValueError, FileNotFoundError, KeyError) as exc:
         print(f"agents.evaluate: error: {exc}", file=sys.stderr)
         return 2

@@ -24,6 +24,7 @@ import argparse
 import json
 import os
 import shlex
+import shutil
 import sys
 import tempfile
 import time
@@ -110,7 +111,11 @@ def make_env(
 
     from crane_env.envs.vector import make_sb3_vec_env
 
-    kwargs = {**env_kwargs, "randomization": env_kwargs.get("randomization", randomization)}
+    kwargs = dict(env_kwargs)
+    if not training:  # evaluation always on the held-out range, whatever training used
+        kwargs["randomization"] = randomization
+    else:
+        kwargs.setdefault("randomization", randomization)
     venv = VecMonitor(make_sb3_vec_env(env_id, n_envs=n_envs, seed=seed, **kwargs))
     if normalize:
         venv = VecNormalize(
@@ -142,17 +147,57 @@ class AtomicCheckpoint:
 
 
 def save_checkpoint(model, folder: Path) -> None:
-    """Write ``checkpoints/last.zip``, ``last_vecnormalize.pkl`` and ``last.json`` atomically."""
+    """Write a checkpoint set atomically.
+
+    The model, its ``VecNormalize`` statistics and (off-policy algorithms) the
+    replay buffer go into a fresh ``ckpt-<steps>/`` folder; then ``last.json``,
+    the pointer to it, is replaced atomically; older sets are removed. A crash
+    at any point leaves the previous consistent set in place.
+    """
     folder.mkdir(parents=True, exist_ok=True)
-    tmp_zip = folder / "last.tmp.zip"
-    model.save(tmp_zip)
+    n = int(model.num_timesteps)
+    target = folder / f"ckpt-{n}"
+    tmp = Path(tempfile.mkdtemp(dir=folder, prefix=".ckpt-"))
+    model.save(tmp / "model.zip")
     venv = model.get_vec_normalize_env()
     if venv is not None:
-        tmp_vn = folder / "last_vecnormalize.tmp.pkl"
-        venv.save(tmp_vn)
-        os.replace(tmp_vn, folder / "last_vecnormalize.pkl")
-    os.replace(tmp_zip, folder / "last.zip")
-    _atomic_write(folder / "last.json", json.dumps({"num_timesteps": int(model.num_timesteps)}))
+        venv.save(tmp / "vecnormalize.pkl")
+    if hasattr(model, "replay_buffer") and model.replay_buffer is not None:
+        model.save_replay_buffer(tmp / "replay_buffer.pkl")
+    if target.exists():
+        shutil.rmtree(target)
+    os.replace(tmp, target)
+    _atomic_write(folder / "last.json", json.dumps({"num_timesteps": n, "folder": target.name}))
+    for old in folder.glob("ckpt-*"):
+        if old != target:
+            shutil.rmtree(old, ignore_errors=True)
+
+
+def last_checkpoint(folder: Path) -> Path | None:
+    """The folder of the newest consistent checkpoint set, or None."""
+    ptr = folder / "last.json"
+    if not ptr.exists():
+        return None
+    target = folder / json.loads(ptr.read_text())["folder"]
+    return target if (target / "model.zip").exists() else None
+
+
+class SaveVecNormalizeOnBest:
+    """``callback_on_new_best``: save the VecNormalize statistics that go with best_model.zip."""
+
+    def __new__(cls, path: Path):
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        class _Cb(BaseCallback):
+            def _on_step(self) -> bool:
+                venv = self.model.get_vec_normalize_env()
+                if venv is not None:
+                    tmp = path.with_suffix(".tmp.pkl")
+                    venv.save(tmp)
+                    os.replace(tmp, path)
+                return True
+
+        return _Cb()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -217,14 +262,19 @@ def train(args: argparse.Namespace, argv: list[str]) -> Path:
         **hp,
     }
     folder.mkdir(parents=True, exist_ok=True)
+    if args.resume:  # keep the original command; record the resume beside it
+        with open(folder / "command.txt", "a") as f:
+            f.write(" ".join(shlex.quote(a) for a in ["python", "train.py", *argv]) + "\n")
+    else:
+        _atomic_write(
+            folder / "command.txt",
+            " ".join(shlex.quote(a) for a in ["python", "train.py", *argv]) + "\n",
+        )
+        _atomic_write(
+            folder / "args.yml",
+            _yaml().safe_dump(vars(args) | {"hyperparams": str(args.hyperparams)}),
+        )
     _atomic_write(folder / "config.yml", _yaml().safe_dump(config, sort_keys=False))
-    _atomic_write(
-        folder / "args.yml", _yaml().safe_dump(vars(args) | {"hyperparams": str(args.hyperparams)})
-    )
-    _atomic_write(
-        folder / "command.txt",
-        " ".join(shlex.quote(a) for a in ["python", "train.py", *argv]) + "\n",
-    )
 
     venv = make_env(args.env, n_envs, args.seed, env_kwargs, normalize)
     eval_env = make_env(
@@ -238,41 +288,43 @@ def train(args: argparse.Namespace, argv: list[str]) -> Path:
     )
     cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[args.algo]
     done = 0
-    if args.resume and (ckpt / "last.zip").exists():
-        done = json.loads((ckpt / "last.json").read_text())["num_timesteps"]
-        if normalize and (ckpt / "last_vecnormalize.pkl").exists():
-            venv = VecNormalize.load(str(ckpt / "last_vecnormalize.pkl"), venv.venv)
+    last = last_checkpoint(ckpt) if args.resume else None
+    if last is not None:
+        if normalize and (last / "vecnormalize.pkl").exists():
+            venv = VecNormalize.load(str(last / "vecnormalize.pkl"), venv.venv)
         model = cls.load(
-            ckpt / "last.zip", env=venv, device=args.device, tensorboard_log=str(folder / "tb")
+            last / "model.zip", env=venv, device=args.device, tensorboard_log=str(folder / "tb")
         )
+        if (last / "replay_buffer.pkl").exists():
+            model.load_replay_buffer(last / "replay_buffer.pkl")
+        done = int(model.num_timesteps)
         print(f"resuming {folder} at {done} of {n_timesteps} steps", flush=True)
     else:
         kwargs = {k: v for k, v in hp.items() if k != "policy"}
         if "action_noise" in kwargs:
             kwargs["action_noise"] = _action_noise(kwargs.pop("action_noise"))
         model = cls(
-            hp.get("policy", "MlpPolicy"),
-            venv,
-            seed=args.seed,
-            device=args.device,
-            tensorboard_log=str(folder / "tb"),
-            verbose=0,
-            **kwargs,
-        )
+            hp.get("policy", "MlpPolicy"), venv, seed=args.seed, device=args.device,
+            tensorboard_log=str(folder / "tb"), verbose=0, **kwargs,
+        )  # fmt: skip
     remaining = max(0, n_timesteps - done)
+    eval_cb = EvalCallback(
+        eval_env, n_eval_episodes=eval_episodes, eval_freq=max(eval_freq // n_envs, 1),
+        best_model_save_path=str(folder), log_path=str(folder / "eval"), deterministic=True,
+        verbose=0, callback_on_new_best=SaveVecNormalizeOnBest(folder / "best_vecnormalize.pkl"),
+    )  # fmt: skip
+    history = folder / "eval" / "evaluations.npz"
+    if last is not None and history.exists():  # keep the evaluation history and best score
+        import numpy as np
+
+        h = np.load(history)
+        eval_cb.evaluations_timesteps = list(h["timesteps"])
+        eval_cb.evaluations_results = [list(r) for r in h["results"]]
+        eval_cb.evaluations_length = [list(r) for r in h["ep_lengths"]]
+        if len(h["results"]):
+            eval_cb.best_mean_reward = float(np.max(np.mean(h["results"], axis=1)))
     callbacks = CallbackList(
-        [
-            AtomicCheckpoint(ckpt, max(save_freq // n_envs, 1) * n_envs),
-            EvalCallback(
-                eval_env,
-                n_eval_episodes=eval_episodes,
-                eval_freq=max(eval_freq // n_envs, 1),
-                best_model_save_path=str(folder),
-                log_path=str(folder / "eval"),
-                deterministic=True,
-                verbose=0,
-            ),
-        ]
+        [AtomicCheckpoint(ckpt, max(save_freq // n_envs, 1) * n_envs), eval_cb]
     )
     t0 = time.perf_counter()
     if remaining:

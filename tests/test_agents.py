@@ -54,7 +54,6 @@ def test_training_smoke_run_folder(tmp_path):
         "final_model.zip",
         "vecnormalize.pkl",
         "training.json",
-        "checkpoints/last.zip",
         "checkpoints/last.json",
         "best_model.zip",
     ):
@@ -63,6 +62,10 @@ def test_training_smoke_run_folder(tmp_path):
     assert "control_period: 0.2" in (run / "config.yml").read_text()
     assert "train.py" in (run / "command.txt").read_text()
     assert json.loads((run / "training.json").read_text())["num_timesteps"] >= 1024
+    ptr = json.loads((run / "checkpoints" / "last.json").read_text())
+    assert (run / "checkpoints" / ptr["folder"] / "model.zip").exists()
+    assert (run / "checkpoints" / ptr["folder"] / "vecnormalize.pkl").exists()
+    assert (run / "best_vecnormalize.pkl").exists()
     again = _train(["-n", "512", "-f", str(tmp_path), *SMALL])
     assert again.returncode == 0, again.stderr
     assert (tmp_path / "ppo" / "CraneTransport-v0_0-2" / "final_model.zip").exists()  # new folder

@@ -198,9 +198,13 @@ def test_transport_arrives_with_trapezoid_moves():
     assert info["reward_terms"]["success"] > 0
 
 
-def test_vector_env_matches_single_envs(env_id):
+@pytest.mark.parametrize("noise", [False, True])
+def test_vector_env_matches_single_envs(env_id, noise):
+    """Sub-env i of a vector env seeded s equals a single env seeded s + i (noise included)."""
     n, steps = 3, 12
-    venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
+    venv = gym.make_vec(
+        env_id, num_envs=n, vectorization_mode="vector_entry_point", sensor_noise=noise
+    )
     obs_v, _ = venv.reset(seed=10)
     rng = np.random.default_rng(1)
     actions = rng.uniform(-1, 1, (steps, n, 3)).astype(np.float32)
@@ -211,7 +215,7 @@ def test_vector_env_matches_single_envs(env_id):
         vrew.append(r)
     vobs, vrew = np.array(vobs), np.array(vrew)
     for i in range(n):
-        obs, rew, _ = _rollout(gym.make(env_id), 10 + i, steps, actions[:, i])
+        obs, rew, _ = _rollout(gym.make(env_id, sensor_noise=noise), 10 + i, steps, actions[:, i])
         np.testing.assert_array_equal(vobs[:, i], obs)
         np.testing.assert_array_equal(vrew[:, i], rew)
 
@@ -295,3 +299,22 @@ def test_record_video(tmp_path):
     env.close()
     videos = list((tmp_path / "videos").glob("*.mp4"))
     assert videos and videos[0].stat().st_size > 1000
+
+
+def test_sway_amplitude_uses_current_rope_length():
+    """Equivalent sway from the pendulum energy at the *current* rope length (E = m g s^2 / 2L)."""
+    env = gym.make("crane_env/CraneTransport-v0")
+    env.reset(seed=0, options={"rope_length": 5.0, "initial_sway": 0.0})
+    u = env.unwrapped
+    ep = u.episode
+    for length in (5.0, 22.0):
+        ep.x = ep.model.rest_state(x_tr=ep.x[11], l=length)
+        ep.x[6] = 0.01  # 0.01 rad tangential rope angle, lower pendulum in line
+        ep.x[8] = 0.01
+        e_pend, _ = ep.energy.energies(ep.x)
+        s = u.core.sway_amplitude(ep, e_pend)
+        # potential energy of the displaced rigid double pendulum: g th^2/2 (m_h l + m_pl L)
+        m_h, m_pl, big_l = ep.op.hook_mass, ep.op.payload_mass, length + ep.op.sling_length
+        expected = 0.01 * np.sqrt(big_l * (m_h * length + m_pl * big_l) / (m_h + m_pl))
+        # tolerance: the interpolated modal basis (README: a few per cent) and elasticity
+        assert s == pytest.approx(expected, rel=0.05)

@@ -14,6 +14,7 @@ default:
   ent_coef: 0.0
   policy_kwargs:
     net_arch: [128, 128]
+    log_std_init: -1.0     # initial exploration std 0.37 of the action range: less random drifting
   eval_freq: 40000
   eval_episodes: 8
   save_freq: 40000

@@ -114,7 +114,6 @@ class Episode:
     hold: float = 0.0  # [s] time the arrival condition has held
     last_action: tuple[float, float, float] = (0.0, 0.0, 0.0)  # normalised, clipped
     distance: float = 0.0  # [m] payload to target at the previous step
-    sway_scale: float = 1.0  # [J per m^2] energy of 1 m equivalent sway
     done_reason: str = ""
 
 
@@ -159,6 +158,8 @@ class TaskCore:
             raise ValueError(f"unknown reward weight(s) {sorted(unknown)}; known: {sorted(base)}")
         self.weights = {**base, **(reward_weights or {})}
         self.full_state = bool(full_state)
+        if self.full_state and sensor_noise:
+            raise ValueError("sensor_noise applies to the default observation; full_state is exact")
         if sensor_noise is True:
             self.noise = dict(DEFAULT_NOISE)
         elif not sensor_noise:
@@ -284,8 +285,6 @@ class TaskCore:
         x = self._initial_state(rng, model, d, x_start, l0)
         rest_t = model.rest_state(gamma=target[0], x_tr=target[1], l=target[2])
         target_point = model.points(rest_t)["payload"]
-        m_tot = op.payload_mass + op.hook_mass
-        L = l0 + op.sling_length
         ep = Episode(
             drawn=d,
             params=params,
@@ -295,7 +294,6 @@ class TaskCore:
             target=target,
             target_point=target_point,
             x=x,
-            sway_scale=m_tot * p.g / (2.0 * L),
         )
         ep.distance = self._distance(ep, model.points(x)["payload"])
         return ep
@@ -369,8 +367,14 @@ class TaskCore:
         return out.astype(np.float32)
 
     def sway_amplitude(self, ep: Episode, e_pend: float) -> float:
-        """Equivalent payload sway amplitude [m] of a pendulum energy [J]."""
-        return math.sqrt(max(e_pend, 0.0) / ep.sway_scale)
+        """Equivalent payload sway amplitude [m] of a pendulum energy [J].
+
+        ``E = m g s^2 / (2 L)`` for a pendulum of length ``L = l + l_dp`` (the
+        current rope length) carrying ``m = m_pl + m_h`` at amplitude ``s``.
+        """
+        length = ep.x[12] + ep.op.sling_length
+        m = ep.op.payload_mass + ep.op.hook_mass
+        return math.sqrt(max(e_pend, 0.0) * 2.0 * length / (m * self.params.g))
 
     def evaluate(
         self,

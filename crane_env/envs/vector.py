@@ -36,7 +36,8 @@ class CraneVectorEnv(VectorEnv):
         Truncation (the single envs get it from ``TimeLimit``).
     autoreset_mode
         ``AutoresetMode.NEXT_STEP`` (Gymnasium's default) or ``SAME_STEP`` (the
-        final observation and info go to ``infos["final_obs"]``, ``infos["final_info"]``).
+        final observation and info go to ``infos["final_obs"]`` (object array) and
+        ``infos["final_info"]``; ``infos`` then holds the reset info of those rows).
     **kwargs
         As for the single envs (``crane``, ``randomization``, ``control_period``, ...).
     """
@@ -58,6 +59,8 @@ class CraneVectorEnv(VectorEnv):
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         self.autoreset_mode = AutoresetMode(autoreset_mode)
+        if self.autoreset_mode == AutoresetMode.DISABLED:
+            raise ValueError("autoreset_mode DISABLED is not supported: use NEXT_STEP or SAME_STEP")
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
         self.core = TaskCore(task, load_parameters(crane), **kwargs)
         self.num_envs = num_envs
@@ -90,12 +93,17 @@ class CraneVectorEnv(VectorEnv):
             self._batch.set_model(i, ep.model)
         self.X[i] = ep.x
 
-    def _observe_rows(self, rows) -> None:
+    def _kernel_observe(self) -> None:
+        """Points and IMU signals of all rows in one compiled call; sync the episode states."""
         b = self._batch
         _k.observe_batch(b._variant, self.X, b.P, self._S, self._pts, self._sens)
+        for i in range(self.num_envs):
+            self.episodes[i].x = self.X[i].copy()
+
+    def _observe_rows(self, rows) -> None:
+        self._kernel_observe()
         for i in rows:
             ep = self.episodes[i]
-            ep.x = self.X[i].copy()
             self._obs[i] = self.core.observe(ep, self._pts[i], self._sens[i], self._rngs[i])
 
     def _reset_info(self, i: int) -> dict:
@@ -137,10 +145,8 @@ class CraneVectorEnv(VectorEnv):
         rewards = np.zeros(n)
         terms = np.zeros(n, dtype=bool)
         truncs = np.zeros(n, dtype=bool)
-        infos: dict = {}
-        resetting = (
-            np.flatnonzero(self._done) if self.autoreset_mode == AutoresetMode.NEXT_STEP else []
-        )
+        next_step = self.autoreset_mode == AutoresetMode.NEXT_STEP
+        resetting = np.flatnonzero(self._done) if next_step else np.zeros(0, dtype=int)
         for i in resetting:
             self._new_episode(i, None)
         status = np.zeros(n, dtype=np.int64)
@@ -151,50 +157,53 @@ class CraneVectorEnv(VectorEnv):
         applied = np.zeros((n, 3))
         n_sat = np.zeros(n, dtype=np.int64)
         _k.integrate_batch(
-            b._variant,
-            self.X,
-            A,
-            b.P,
-            b.D,
-            b.lim,
-            b.dt,
-            self._n_steps,
-            applied,
-            status,
-            n_sat,
-            b.tab_a,
-            b.tab_b,
-        )
+            b._variant, self.X, A, b.P, b.D, b.lim, b.dt, self._n_steps, applied, status, n_sat,
+            b.tab_a, b.tab_b,
+        )  # fmt: skip
         failed = (status != _k.OK) & (status != -1)
         self.X[failed] = X_prev[failed]
-        self._observe_rows(range(n))
-        active = [i for i in range(n) if i not in set(resetting)]
-        for i in resetting:
-            infos = self._add_info(infos, self._reset_info(i), i)
-        for i in active:
+        self._kernel_observe()
+        row_info: list[dict] = [{} for _ in range(n)]
+        for i in resetting:  # one observation (one noise draw) per row and step, as a single env
+            ep = self.episodes[i]
+            self._obs[i] = self.core.observe(ep, self._pts[i], self._sens[i], self._rngs[i])
+            row_info[i] = self._reset_info(i)
+        reset_set = set(resetting.tolist())
+        for i in range(n):
+            if i in reset_set:
+                continue
             ep = self.episodes[i]
             r, term, info = self.core.evaluate(
                 ep, actions[i], self._pts[i], int(status[i]), n_sat[i], applied[i]
             )
             self._obs[i] = self.core.observe(ep, self._pts[i], self._sens[i], self._rngs[i])
-            trunc = (
-                self.max_episode_steps is not None
-                and ep.steps >= self.max_episode_steps
-                and not term
-            )
+            trunc = self.max_episode_steps is not None and ep.steps >= self.max_episode_steps
             rewards[i], terms[i], truncs[i] = r, term, trunc
-            infos = self._add_info(infos, info, i)
+            row_info[i] = info
         self._done = terms | truncs
         obs = self._obs.copy()
-        if self.autoreset_mode == AutoresetMode.SAME_STEP and self._done.any():
-            final_obs = np.where(self._done[:, None], obs, 0.0).astype(np.float32)
+        infos: dict = {}
+        if not next_step and self._done.any():  # same-step autoreset (Gymnasium's layout)
+            done = np.flatnonzero(self._done)
+            final_obs = np.full(n, None, dtype=object)
+            final_info: dict = {}
+            for i in done:
+                final_obs[i] = obs[i].copy()
+                final_info = self._add_info(final_info, row_info[i], i)
+                self._new_episode(i, None)
+            self._kernel_observe()
+            for i in done:
+                ep = self.episodes[i]
+                self._obs[i] = self.core.observe(ep, self._pts[i], self._sens[i], self._rngs[i])
+                row_info[i] = self._reset_info(i)
             infos["final_obs"] = final_obs
             infos["_final_obs"] = self._done.copy()
-            for i in np.flatnonzero(self._done):
-                self._new_episode(i, None)
-            self._observe_rows(np.flatnonzero(self._done))
+            infos["final_info"] = final_info
+            infos["_final_info"] = self._done.copy()
             obs = self._obs.copy()
             self._done[:] = False
+        for i in range(n):
+            infos = self._add_info(infos, row_info[i], i)
         return obs, rewards, terms, truncs, infos
 
     def render(self):
@@ -271,10 +280,13 @@ def make_sb3_vec_env(
             obs, rew, term, trunc, infos = self.inner.step(self._actions)
             out = []
             for i in range(self.num_envs):
-                info = _row(infos, i)
                 if term[i] or trunc[i]:
+                    info = _row(infos["final_info"], i)
                     info["terminal_observation"] = infos["final_obs"][i]
                     info["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
+                    self.reset_infos[i] = _row(infos, i)
+                else:
+                    info = _row(infos, i)
                 out.append(info)
             return obs, rew.astype(np.float32), term | trunc, out
 
@@ -312,7 +324,7 @@ def _row(infos: dict, i: int) -> dict:
     """Info of sub-env ``i`` from Gymnasium's dict-of-arrays vector info."""
     out = {}
     for k, v in infos.items():
-        if k.startswith("_") or k in ("final_obs",):
+        if k.startswith("_") or k in ("final_obs", "final_info"):
             continue
         mask = infos.get("_" + k)
         if mask is not None and not mask[i]:
