@@ -318,3 +318,29 @@ def test_sway_amplitude_uses_current_rope_length():
         expected = 0.01 * np.sqrt(big_l * (m_h * length + m_pl * big_l) / (m_h + m_pl))
         # tolerance: the interpolated modal basis (README: a few per cent) and elasticity
         assert s == pytest.approx(expected, rel=0.05)
+
+
+def test_stacked_infos_match_gymnasium_add_info():
+    """The vector env's one-pass info stacking equals Gymnasium's row-by-row _add_info."""
+    from gymnasium.vector import VectorEnv
+
+    from crane_env.envs.vector import _stack_infos
+
+    rows = [
+        {"a": 1.5, "b": True, "c": np.arange(3.0), "d": {"e": 2.0}, "s": "x"},
+        {},
+        {"a": -2.0, "b": False, "c": np.ones(3), "d": {"e": 1.0}, "s": "y"},
+    ]
+    ref: dict = {}
+    dummy = VectorEnv()
+    dummy.num_envs = 3
+    for i, r in enumerate(rows):
+        ref = dummy._add_info(ref, r, i)
+    got = _stack_infos(rows)
+    assert set(got) == set(ref)
+    for k in ref:
+        if isinstance(ref[k], dict):
+            for kk in ref[k]:
+                np.testing.assert_array_equal(got[k][kk], ref[k][kk])
+        else:
+            np.testing.assert_array_equal(got[k], ref[k])

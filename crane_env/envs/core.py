@@ -389,11 +389,7 @@ class TaskCore:
         w = self.weights
         dt = self.control_period
         ep.steps += 1
-        info: dict[str, Any] = {
-            "saturated": bool(n_sat > 0),
-            "applied_acceleration": applied,
-            "randomization": dict(ep.drawn),
-        }
+        info: dict[str, Any] = {"saturated": bool(n_sat > 0), "applied_acceleration": applied}
         if status != _k.OK:
             ep.done_reason = f"numerical instability: {_k.STATUS_TEXT[status]}"
             terms = {

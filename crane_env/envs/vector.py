@@ -186,10 +186,9 @@ class CraneVectorEnv(VectorEnv):
         if not next_step and self._done.any():  # same-step autoreset (Gymnasium's layout)
             done = np.flatnonzero(self._done)
             final_obs = np.full(n, None, dtype=object)
-            final_info: dict = {}
+            final_info = _stack_infos([row_info[i] if self._done[i] else {} for i in range(n)])
             for i in done:
                 final_obs[i] = obs[i].copy()
-                final_info = self._add_info(final_info, row_info[i], i)
                 self._new_episode(i, None)
             self._kernel_observe()
             for i in done:
@@ -202,8 +201,7 @@ class CraneVectorEnv(VectorEnv):
             infos["_final_info"] = self._done.copy()
             obs = self._obs.copy()
             self._done[:] = False
-        for i in range(n):
-            infos = self._add_info(infos, row_info[i], i)
+        infos.update(_stack_infos(row_info))
         return obs, rewards, terms, truncs, infos
 
     def render(self):
@@ -330,4 +328,43 @@ def _row(infos: dict, i: int) -> dict:
         if mask is not None and not mask[i]:
             continue
         out[k] = _row(v, i) if isinstance(v, dict) else v[i]
+    return out
+
+
+def _stack_infos(rows: list[dict]) -> dict:
+    """Gymnasium's dict-of-arrays vector info (with ``_key`` masks) from per-row dicts.
+
+    Equivalent to calling ``VectorEnv._add_info`` row by row, in one pass.
+    """
+    n = len(rows)
+    keys: dict[str, None] = {}
+    for r in rows:
+        keys.update(dict.fromkeys(r))
+    out: dict = {}
+    for k in keys:
+        mask = np.array([k in r for r in rows])
+        vals = [r.get(k) for r in rows]
+        first = next(v for v in vals if v is not None)
+        if isinstance(first, dict):
+            out[k] = _stack_infos([v if isinstance(v, dict) else {} for v in vals])
+        elif isinstance(first, (bool, np.bool_)):
+            out[k] = np.array([bool(v) if m else False for v, m in zip(vals, mask, strict=True)])
+        elif isinstance(first, (int, float, np.integer, np.floating)) and not isinstance(
+            first, bool
+        ):
+            dtype = np.int64 if isinstance(first, (int, np.integer)) else np.float64
+            out[k] = np.array([v if m else 0 for v, m in zip(vals, mask, strict=True)], dtype=dtype)
+        elif isinstance(first, np.ndarray):
+            arr = np.zeros((n, *first.shape), dtype=first.dtype)
+            for i, (v, m) in enumerate(zip(vals, mask, strict=True)):
+                if m:
+                    arr[i] = v
+            out[k] = arr
+        else:
+            arr = np.full(n, None, dtype=object)
+            for i, (v, m) in enumerate(zip(vals, mask, strict=True)):
+                if m:
+                    arr[i] = v
+            out[k] = arr
+        out["_" + k] = mask
     return out
