@@ -91,6 +91,7 @@ DEFAULT_WEIGHTS = {
         "pendulum": 1.0,
         "structural": 0.05,
         "setpoint": 0.5,  # per second at 1 m payload distance from the set point (squared)
+        "drive_speed": 1.0,  # per second at full drive speed (squared, mean of the drives)
         "action": 0.01,
         "action_rate": 0.05,
         "success": 0.0,
@@ -206,6 +207,7 @@ class TaskCore:
         self.tol_pos = float(position_tolerance)
         self.tol_sway = float(sway_tolerance)
         self.hold_time = float(hold_time)
+        self.v_max = (params.slewing.max_speed, params.trolley.max_speed, params.hoist.max_speed)
         self.a_max = np.array(
             [
                 params.slewing.max_acceleration,
@@ -366,6 +368,11 @@ class TaskCore:
         np.clip(out, self.obs_low, self.obs_high, out=out)
         return out.astype(np.float32)
 
+    def _speed2(self, x: np.ndarray) -> float:
+        """Mean squared drive speed relative to the speed limits."""
+        v = self.v_max
+        return ((x[23] / v[0]) ** 2 + (x[24] / v[1]) ** 2 + (x[25] / v[2]) ** 2) / 3.0
+
     def sway_amplitude(self, ep: Episode, e_pend: float) -> float:
         """Equivalent payload sway amplitude [m] of a pendulum energy [J].
 
@@ -400,6 +407,7 @@ class TaskCore:
                     "pendulum",
                     "structural",
                     "setpoint",
+                    "drive_speed",
                     "action",
                     "action_rate",
                     "success",
@@ -408,7 +416,8 @@ class TaskCore:
             terms["failure"] = -10.0
             info.update(reward_terms=terms, termination_reason=ep.done_reason, success=False)
             return float(sum(terms.values())), True, info
-        e_pend, e_struct = ep.energy.energies(ep.x)
+        x = ep.x
+        e_pend, e_struct = ep.energy.energies(x)
         tp = ep.target_point
         dx, dy, dz = pts[0, 5] - tp[0], pts[1, 5] - tp[1], pts[2, 5] - tp[2]
         horiz = math.sqrt(dx * dx + dy * dy)  # [m]
@@ -424,6 +433,7 @@ class TaskCore:
             "pendulum": -w["pendulum"] * sway * sway * dt,
             "structural": -w["structural"] * max(e_struct, 0.0) / 100.0 * dt,
             "setpoint": -w.get("setpoint", 0.0) * dist * dist * dt,
+            "drive_speed": -w.get("drive_speed", 0.0) * self._speed2(x) * dt,
             "action": -w["action"] * effort * dt,
             "action_rate": -w["action_rate"] * rate * dt,
             "success": 0.0,
@@ -431,7 +441,6 @@ class TaskCore:
         }
         ep.distance = dist
         ep.last_action = (a0, a1, a2)
-        x = ep.x
         arrived = (
             horiz < self.tol_pos
             and abs(x[12] - ep.target[2]) < self.tol_pos

@@ -204,7 +204,8 @@ drawn from `self.np_random`.
 Per step: `progress` (metres of payload approach to the target) - `time`
 - `pendulum` (squared equivalent payload sway amplitude from the modal
 pendulum energy) - `structural` (modal structural energy per 100 J) -
-`setpoint` (squared distance to the set point, sway damping only) - `action`
+`setpoint` (squared distance to the set point) - `drive_speed` (squared drive
+speeds relative to their limits; both sway damping only) - `action`
 - `action_rate` + `success` (once, on arrival) + `failure` (-10 on numerical
 instability). Weights are the `reward_weights` kwarg; every term is in
 `info["reward_terms"]` and the terms sum to the reward. The modal energies
