@@ -240,7 +240,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 #: ``module[:function]`` entries whose function adds subcommands to the subparsers
 #: (default function name: ``register``).
-_EXTRA_COMMANDS: tuple[str, ...] = ("crane_env.modal_cli", "crane_env.virtual:add_campaign_parser")
+_EXTRA_COMMANDS: tuple[str, ...] = (
+    "crane_env.modal_cli",
+    "crane_env.virtual:add_campaign_parser",
+    "crane_env.identify:add_identify_parser",
+)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -1,0 +1,460 @@
+"""Model extensions of issue 6, by their public names, with parameters and bounds.
+
+Each :class:`Extension` names a physical effect the base model (paper Section 2)
+leaves out, declares its parameters (default, bounds, unit) and builds the
+extended model from ``(params, operating point, parameter values)``, so the
+same object serves the virtual campaign (:func:`crane_env.virtual.make_campaign`
+``model_factory``), the replay and the identification (:mod:`crane_env.identify`).
+
+Available now (no new degrees of freedom):
+
+``structural_damping`` (``zeta_s`` [-])
+    Modal damping ratio of the four structural mode kinds, eq. (40):
+    ``D = M Phi diag(2 zeta_k w_k) Phi^T M``.
+``pendulum_damping`` (``zeta_p`` [-])
+    Modal damping ratio of the pendulum and double-pendulum modes (aerodynamic
+    drag, rope), also through eq. (40).
+``drive_lag`` (``tau`` [s])
+    The drives follow the commanded accelerations ``u`` with a first-order lag
+    ``tau a' + a = u`` before the drive limits of :mod:`crane_env.kernels`.
+    Exact discretisation at the integrator step ``dt`` for commands held over
+    each step (zero-order hold): with ``alpha = exp(-dt / tau)``,
+    ``a_{k+1} = alpha a_k + (1 - alpha) u_k``, and the value held over step
+    ``k`` is the exact step mean ``u_k + (a_k - u_k) (tau / dt) (1 - alpha)``,
+    so the drive speeds at the step boundaries are those of the continuous lag.
+    Needs the ``*_cmd`` columns of a campaign to be identified.
+
+Declared, not yet available (they need extra degrees of freedom in the
+derivation, :mod:`crane_env.derivation`): ``rope_elasticity``,
+``slewing_compliance``, ``jib_radial_bending``; building them raises
+``NotImplementedError``.
+
+Modal damping is defined at a position of rest: :class:`ExtendedCraneModel`
+evaluates eq. (40) at the trolley position and rope length of the initial
+state of each :meth:`~ExtendedCraneModel.simulate` call (or of
+:meth:`~ExtendedCraneModel.set_damping_position`) and holds the matrix during
+the record; :func:`projected_damping_ratios` gives the damping ratios this
+matrix implies for the modes at another position (after a manoeuvre).
+
+>>> from crane_env.extensions import model_factory          # doctest: +SKIP
+>>> f = model_factory({"structural_damping": {"zeta_s": 0.02}, "drive_lag": {"tau": 0.3}})
+>>> make_campaign("runs/c", model_factory=f)                 # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from crane_env.model import DEFAULT_DT, CraneModel, Trajectory
+from crane_env.parameters import CraneParameters, OperatingPoint
+
+STRUCTURAL_KINDS = ("tower_bending", "tower_torsion", "jib_radial", "jib_slewing_bending")
+PENDULUM_KINDS = ("pendulum", "double_pendulum")
+NOT_AVAILABLE = "needs extra degrees of freedom in the derivation; see issue 6"
+
+Effects = Mapping[str, Mapping[str, float]]
+
+
+@dataclass(frozen=True)
+class ExtensionParameter:
+    """One parameter of an extension. SI units."""
+
+    name: str
+    default: float
+    bounds: tuple[float, float]
+    unit: str
+    description: str
+
+
+@dataclass(frozen=True)
+class Extension:
+    """A model extension: name, parameters, and how the extended model is built.
+
+    Attributes
+    ----------
+    name
+        Public name (a key of :data:`REGISTRY`).
+    parameters
+        Its parameters; the first is the *main* parameter.
+    available
+        False for effects that need new degrees of freedom (not implemented).
+    needs
+        Campaign columns without which the effect cannot be identified.
+    affects
+        ``"damping"`` (modal damping ratios) or ``"drives"`` (drive motion).
+    """
+
+    name: str
+    description: str
+    parameters: tuple[ExtensionParameter, ...]
+    available: bool = True
+    needs: tuple[str, ...] = ()
+    affects: str = "damping"
+
+    @property
+    def main_parameter(self) -> str:
+        """Name of the main parameter (the one tests recover)."""
+        return self.parameters[0].name
+
+    def defaults(self) -> dict[str, float]:
+        """Default parameter values."""
+        return {p.name: p.default for p in self.parameters}
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper bounds, in the order of :attr:`parameters`."""
+        lo = np.array([p.bounds[0] for p in self.parameters], dtype=float)
+        hi = np.array([p.bounds[1] for p in self.parameters], dtype=float)
+        return lo, hi
+
+    def values(self, values: Mapping[str, float] | None = None) -> dict[str, float]:
+        """Defaults updated by ``values``, validated against names and bounds."""
+        self._require()
+        out = self.defaults()
+        for k, v in (values or {}).items():
+            if k not in out:
+                raise ValueError(f"{self.name}: unknown parameter {k!r}; expected {list(out)}")
+            out[k] = float(v)
+        for p in self.parameters:
+            v = out[p.name]
+            lo, hi = p.bounds
+            if not (math.isfinite(v) and lo <= v <= hi):
+                raise ValueError(
+                    f"{self.name}: {p.name} = {v} {p.unit} outside its bounds [{lo}, {hi}]"
+                )
+        return out
+
+    def build(
+        self,
+        params: CraneParameters,
+        op: OperatingPoint,
+        values: Mapping[str, float] | None = None,
+        dt: float = DEFAULT_DT,
+    ) -> CraneModel:
+        """The extended model at operating point ``op`` with this effect alone."""
+        return build_model(params, op, {self.name: dict(values or {})}, dt)
+
+    def factory(
+        self, values: Mapping[str, float] | None = None, dt: float = DEFAULT_DT
+    ) -> Callable[[CraneParameters, OperatingPoint], CraneModel]:
+        """``(params, op) -> CraneModel`` for :func:`crane_env.virtual.make_campaign`."""
+        return model_factory({self.name: dict(values or {})}, dt)
+
+    def _require(self) -> None:
+        if not self.available:
+            raise NotImplementedError(f"extension {self.name!r}: {NOT_AVAILABLE}")
+
+
+def _p(name, default, bounds, unit, text) -> ExtensionParameter:
+    return ExtensionParameter(name, float(default), (float(bounds[0]), float(bounds[1])), unit,
+                              text)  # fmt: skip
+
+
+#: Every extension of issue 6 by its public name.
+REGISTRY: dict[str, Extension] = {
+    e.name: e
+    for e in (
+        Extension(
+            "structural_damping",
+            "modal damping of the structural modes (eq. 40)",
+            (_p("zeta_s", 0.01, (0.0, 0.2), "-", "damping ratio of every structural mode"),),
+        ),
+        Extension(
+            "pendulum_damping",
+            "modal damping of the pendulum modes (aerodynamic drag, rope; eq. 40)",
+            (_p("zeta_p", 0.005, (0.0, 0.2), "-", "damping ratio of the pendulum modes"),),
+        ),
+        Extension(
+            "drive_lag",
+            "first-order lag between commanded and applied drive accelerations",
+            (_p("tau", 0.2, (0.0, 3.0), "s", "time constant of every drive"),),
+            needs=("gamma_ddot_cmd", "x_tr_ddot_cmd", "l_ddot_cmd"),
+            affects="drives",
+        ),
+        Extension(
+            "rope_elasticity",
+            "axial stretch of the hoist rope (reeving, EA per fall)",
+            (
+                _p("ea_per_fall", 1.0e7, (1.0e5, 1.0e9), "N", "axial stiffness EA of one fall"),
+                _p("n_falls", 2.0, (1.0, 8.0), "-", "number of falls of the reeving"),
+            ),
+            available=False,
+            affects="frequencies",
+        ),  # fmt: skip
+        Extension(
+            "slewing_compliance",
+            "torsional elasticity of the slewing gear between drive and platform",
+            (_p("c_slew", 1.0e8, (1.0e5, 1.0e11), "N m/rad", "torsional stiffness"),),
+            available=False,
+            affects="frequencies",
+        ),  # fmt: skip
+        Extension(
+            "jib_radial_bending",
+            "bending of the jib in the vertical plane beyond the guying",
+            (_p("ei_y_factor", 1.0, (0.01, 100.0), "-", "vertical bending stiffness factor"),),
+            available=False,
+            affects="frequencies",
+        ),  # fmt: skip
+    )
+}
+
+
+def get_extension(name: str) -> Extension:
+    """The extension called ``name`` (``KeyError`` listing the names otherwise)."""
+    try:
+        return REGISTRY[name]
+    except KeyError:
+        raise KeyError(f"unknown extension {name!r}; known: {sorted(REGISTRY)}") from None
+
+
+def available_extensions() -> list[str]:
+    """Names of the extensions that can be built now."""
+    return [n for n, e in REGISTRY.items() if e.available]
+
+
+def validate_effects(effects: Effects | None) -> dict[str, dict[str, float]]:
+    """``{name: {parameter: value}}`` with defaults filled in and bounds checked.
+
+    Raises
+    ------
+    KeyError
+        Unknown extension name.
+    NotImplementedError
+        An extension that is declared but not available.
+    ValueError
+        Unknown parameter or value out of bounds.
+    """
+    out = {}
+    for name, vals in (effects or {}).items():
+        out[name] = get_extension(name).values(vals)
+    return out
+
+
+# ========================================================== the extended model
+def lag_filter(u: np.ndarray, tau: float, dt: float, a0: np.ndarray | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """First-order lag of per-step commands, exactly discretised (module docstring).
+
+    Parameters
+    ----------
+    u
+        Commanded accelerations (n, 3), each held over one step of ``dt`` [s].
+    tau
+        Time constant [s]; 0 returns ``u``.
+    a0
+        Lag output at the start (3) (default 0: drives at rest).
+
+    Returns
+    -------
+    mean, a_end
+        Step means (n, 3) to apply, and the lag output at the end (3).
+    """
+    u = np.asarray(u, dtype=float)
+    a = np.zeros(u.shape[1]) if a0 is None else np.array(a0, dtype=float)
+    if tau <= 0.0:
+        return u.copy(), (u[-1].copy() if len(u) else a)
+    alpha = math.exp(-dt / tau)
+    beta = tau / dt * (1.0 - alpha)
+    out = np.empty_like(u)
+    for k in range(len(u)):
+        out[k] = u[k] + (a - u[k]) * beta
+        a = alpha * a + (1.0 - alpha) * u[k]
+    return out, a
+
+
+def modal_damping_basis(model: CraneModel, x_tr: float, l: float) -> dict[str, np.ndarray]:
+    """Damping matrices (eq. 40) of unit ratio on the structural / pendulum modes at (x_tr, l).
+
+    ``D = zeta_s D["structural"] + zeta_p D["pendulum"]`` is the modal damping
+    of the two extensions (linear in the ratios).
+    """
+    from crane_env.modal import modal_analysis, modal_damping_matrix
+
+    res = modal_analysis(model, x_tr, l, check=False)
+    M = res.linear.M
+    out = {}
+    for key, kinds in (("structural", STRUCTURAL_KINDS), ("pendulum", PENDULUM_KINDS)):
+        z = np.array([1.0 if k in kinds else 0.0 for k in res.kinds])
+        out[key] = modal_damping_matrix(M, res.shapes, res.omega, z)
+    return out
+
+
+def projected_damping_ratios(result, D: np.ndarray) -> np.ndarray:
+    """Damping ratios ``zeta_k = phi_k^T D phi_k / (2 w_k)`` of a damping matrix for the
+    modes of ``result`` (a :class:`crane_env.modal.ModalResult`, mass-normalised shapes)."""
+    phi = result.shapes
+    return np.einsum("ik,ij,jk->k", phi, D, phi) / (2.0 * result.omega)
+
+
+class ExtendedCraneModel(CraneModel):
+    """:class:`CraneModel` with the available extensions switched on.
+
+    Parameters
+    ----------
+    params, operating_point, dt
+        As for :class:`CraneModel`.
+    effects
+        ``{extension name: {parameter: value}}`` (defaults filled in).
+    **kwargs
+        Passed to :class:`CraneModel` (``kinematics``, ``method``).
+
+    Notes
+    -----
+    * Modal damping: ``self.D`` is set by eq. (40) at the trolley position and
+      rope length of the initial state of every :meth:`simulate` (cached per
+      position) or by :meth:`set_damping_position`; :meth:`step` sets it at
+      the first call if it was never set.
+    * Drive lag: :meth:`simulate` filters the commands per integrator step;
+      :meth:`step` keeps the lag state between calls (:meth:`reset_drive_lag`
+      at the start of an episode). :meth:`advance` and
+      :class:`crane_env.model.BatchModel` bypass the lag (they apply the
+      commands directly).
+    """
+
+    def __init__(
+        self,
+        params: CraneParameters | None = None,
+        operating_point: OperatingPoint | None = None,
+        effects: Effects | None = None,
+        dt: float = DEFAULT_DT,
+        **kwargs,
+    ) -> None:
+        super().__init__(params, operating_point, dt=dt, **kwargs)
+        self.effects = validate_effects(effects)
+        self.zeta_s = self.effects.get("structural_damping", {}).get("zeta_s", 0.0)
+        self.zeta_p = self.effects.get("pendulum_damping", {}).get("zeta_p", 0.0)
+        self.tau = self.effects.get("drive_lag", {}).get("tau", 0.0)
+        self._damped = "structural_damping" in self.effects or "pendulum_damping" in self.effects
+        self._d_cache: dict[tuple[float, float], np.ndarray] = {}
+        self._d_set = False
+        self._lag = np.zeros(3)
+
+    # ------------------------------------------------------------- damping
+    def damping_at(self, x_tr: float, l: float) -> np.ndarray:
+        """Damping matrix (10, 10) of the modal damping extensions at (x_tr, l) [m]."""
+        if not self._damped:
+            return np.zeros((10, 10))
+        key = (round(float(x_tr), 9), round(float(l), 9))
+        if key not in self._d_cache:
+            basis = modal_damping_basis(self, x_tr, l)
+            self._d_cache[key] = self.zeta_s * basis["structural"] + self.zeta_p * basis["pendulum"]
+        return self._d_cache[key]
+
+    def set_damping_position(self, x_tr: float, l: float) -> None:
+        """Set ``self.D`` to the modal damping (eq. 40) at the rest position at (x_tr, l)."""
+        if self._damped:
+            self.D = self.damping_at(x_tr, l)
+            self._d_set = True
+
+    # ---------------------------------------------------------- drive lag
+    def reset_drive_lag(self, a0: Sequence[float] | None = None) -> None:
+        """Set the lag output (applied accelerations before the limits) [rad/s^2, m/s^2]."""
+        self._lag = np.zeros(3) if a0 is None else np.array(a0, dtype=float)
+
+    def step(self, x: np.ndarray, a_cmd: Sequence[float], duration: float
+             ) -> tuple[np.ndarray, dict]:  # fmt: skip
+        """:meth:`CraneModel.step` with the lag state carried between calls."""
+        if self._damped and not self._d_set:
+            self.set_damping_position(float(x[11]), float(x[12]))
+        if self.tau <= 0.0:
+            return super().step(x, a_cmd, duration)
+        n = round(duration / self.dt)
+        u = np.tile(np.asarray(a_cmd, dtype=float), (max(n, 1), 1))
+        a, self._lag = lag_filter(u, self.tau, self.dt, self._lag)
+        x1 = np.array(x, dtype=float)
+        applied = np.zeros(3)
+        n_sat = 0
+        status = "ok"
+        for k in range(len(a)):
+            x1, info = super().step(x1, a[k], self.dt)
+            applied += info["applied"] / len(a)
+            n_sat += info["saturated_steps"]
+            status = info["status"]
+            if status != "ok":
+                break
+        return x1, {"status": status, "applied": applied, "saturated_steps": n_sat}
+
+    def simulate(
+        self,
+        x0: np.ndarray,
+        profile: Callable[[float, np.ndarray], Sequence[float]] | np.ndarray,
+        t_end: float,
+        interval: float = 0.1,
+        filter_commands: bool = True,
+    ) -> Trajectory:
+        """:meth:`CraneModel.simulate` with the extensions.
+
+        Damping is set at ``x0``'s trolley position and rope length; the
+        commands are lagged per integrator step (unless ``filter_commands`` is
+        False: then they are applied accelerations, e.g. measured ones).
+        """
+        if self._damped:
+            self.set_damping_position(float(x0[11]), float(x0[12]))
+        if self.tau <= 0.0 or not filter_commands:
+            return super().simulate(x0, profile, t_end, interval)
+        per = round(interval / self.dt)
+        if callable(profile):
+            # feedback profile: one interval at a time, lag state carried over
+            n_int = round(t_end / interval)
+            x = np.array(x0, dtype=float)
+            lag = np.zeros(3)
+            ts, xs, As = [np.zeros(1)], [x[None]], []
+            status = "ok"
+            for i in range(n_int):
+                u = np.tile(np.asarray(profile(i * interval, x), dtype=float), (per, 1))
+                a, lag = lag_filter(u, self.tau, self.dt, lag)
+                tr = super().simulate(x, a, interval, self.dt)
+                ts.append(ts[-1][-1] + tr.t[1:])
+                xs.append(tr.x[1:])
+                As.append(tr.a)
+                x = tr.x[-1].copy()
+                if tr.status != "ok":
+                    status = tr.status
+                    break
+            return Trajectory(np.concatenate(ts), np.vstack(xs),
+                              np.vstack(As) if As else np.zeros((0, 3)), status)  # fmt: skip
+        table = np.asarray(profile, dtype=float)
+        u = np.repeat(table, per, axis=0)
+        a, _ = lag_filter(u, self.tau, self.dt)
+        return super().simulate(x0, a, t_end, self.dt)
+
+
+def build_model(
+    params: CraneParameters, op: OperatingPoint, effects: Effects | None = None,
+    dt: float = DEFAULT_DT, **kwargs,
+) -> CraneModel:  # fmt: skip
+    """The model with ``effects`` (``{name: {parameter: value}}``) at operating point ``op``.
+
+    No effects: a plain :class:`CraneModel`. Raises ``NotImplementedError`` for
+    declared but unavailable extensions.
+    """
+    eff = validate_effects(effects)
+    if not eff:
+        return CraneModel(params, op, dt=dt, **kwargs)
+    return ExtendedCraneModel(params, op, eff, dt=dt, **kwargs)
+
+
+def model_factory(effects: Effects | None, dt: float = DEFAULT_DT
+                  ) -> Callable[[CraneParameters, OperatingPoint], CraneModel]:  # fmt: skip
+    """A named ``(params, op) -> CraneModel`` factory with ``effects`` switched on."""
+    eff = validate_effects(effects)
+
+    def factory(params: CraneParameters, op: OperatingPoint) -> CraneModel:
+        return build_model(params, op, eff, dt)
+
+    label = "+".join(f"{n}({', '.join(f'{k}={v:g}' for k, v in p.items())})"
+                     for n, p in eff.items()) or "base"  # fmt: skip
+    factory.__name__ = label
+    factory.__qualname__ = label
+    factory.effects = eff  # type: ignore[attr-defined]
+    return factory
+
+
+__all__ = [
+    "Extension", "ExtensionParameter", "ExtendedCraneModel", "REGISTRY", "get_extension",
+    "available_extensions", "validate_effects", "build_model", "model_factory", "lag_filter",
+    "modal_damping_basis", "projected_damping_ratios", "NOT_AVAILABLE",
+]  # fmt: skip

@@ -1,0 +1,1267 @@
+"""Diagnosis of a measurement campaign: what the model gets wrong, the cause, the gain.
+
+``crane-env identify CAMPAIGN_DIR --json report.json --report report.md --plots DIR``
+(:func:`identify`, :func:`add_identify_parser`):
+
+1. **Estimates.** Every experiment's free-vibration window
+   (:func:`crane_env.estimators.free_window`) gives natural frequencies and
+   damping ratios per direction with standard errors
+   (:func:`crane_env.estimators.experiment_modes`, IMU channels of the
+   direction plus the rope angle sensor where logged).
+2. **Split.** Experiments sorted by id, alternately into a *calibration* and a
+   *held-out* split (deterministic).
+3. **Base model.** Stiffness factors calibrated by eq. (54)
+   (:func:`crane_env.calibration.calibrate`) on the structural frequencies of
+   the calibration split; then, on every experiment, per mode and direction:
+   frequency error against payload, trolley position and rope length, damping
+   error, and **time-domain replay** error (each experiment simulated from its
+   known initial state with its own drive motion -- the ``*_cmd`` columns
+   where logged, else the accelerations of the drive encoders -- and compared
+   with the measured IMU, rope-angle and drive signals: normalised RMS error
+   per channel group, bias removed). ``free_decay`` records are not replayed
+   (their initial disturbance is unknown).
+4. **Extensions.** Each available extension of :mod:`crane_env.extensions`
+   is fitted (base stiffnesses held) on the calibration split -- modal
+   damping extensions to the identified damping ratios, ``drive_lag`` to the
+   replay of the experiments with drive commands -- and scored on the
+   held-out split. Greedy forward selection: the candidate with the lowest
+   held-out error is accepted if it lowers the held-out chi-square by more
+   than the ``SIGNIFICANCE`` quantile of chi-square(k) *and* improves the BIC
+   on the calibration split; then the others are tried on top of it.
+
+Held-out error. Every comparison is a normalised residual ``r``:
+
+* frequency: ``(f_meas - f_model) / sqrt(s_f^2 + (FREQ_FLOOR f_model)^2)``
+  (estimator standard error plus a 0.3 % model-error floor);
+* damping: ``(zeta_meas - zeta_model) / sqrt(s_z^2 + DAMPING_FLOOR_ABS^2 +
+  (DAMPING_FLOOR_REL zeta_model)^2)``;
+* replay, per experiment and channel group: ``z = rms(residual) /
+  sqrt(noise^2 + (floor rms(signal))^2)`` (noise per channel from a
+  Savitzky-Golay residual; ``floor`` is ``REPLAY_FLOOR`` for the drive encoders
+  and, for the oscillatory IMU and rope-angle channels, the phase error that
+  the 0.3 % frequency floor accumulates over the record, :func:`_phase_floor`).
+
+``chi2 = sum min(|r|, OUTLIER)^2`` over ``N`` terms (a single bad estimate,
+e.g. a mode the estimator mistakes in one record, counts as a 5-sigma miss and
+no more); the reported error is ``sqrt(chi2 / N)``
+(about 1 when the model explains the data within its uncertainty). Verdict, with
+``Q`` the ``SIGNIFICANCE`` quantile of chi-square(N): ``none`` if no extension
+is accepted and ``chi2 <= UNEXPLAINED_FACTOR Q`` (a note flags ``chi2 > Q``
+as marginal); ``explained`` if extensions were accepted and the final
+``chi2 <= UNEXPLAINED_FACTOR Q``; else ``unexplained`` (the residual stays
+well above the uncertainty).
+
+Nonlinearity and estimator bias: every replayable experiment's base-model
+replay (noise-free) is analysed with the same estimator and window; per mode,
+the difference between what the estimator recovers and the linear model adds
+to that term's uncertainty, and modes it cannot recover are not scored (large
+sway after an emergency stop shifts frequencies by percents).
+
+Modal damping matrices are evaluated at the record's initial position of
+rest (as the simulator does) and projected onto the modes at the window
+position (:func:`crane_env.extensions.projected_damping_ratios`); modes are
+linear-model modes at the window position (:func:`crane_env.estimators.window_position`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import tempfile
+import time
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from crane_env.campaign import Campaign, CampaignError, Experiment, read_campaign
+from crane_env.extensions import (
+    REGISTRY,
+    available_extensions,
+    build_model,
+    get_extension,
+    modal_damping_basis,
+    projected_damping_ratios,
+)
+from crane_env.model import CraneModel
+from crane_env.parameters import CraneParameters, OperatingPoint
+
+FREQ_FLOOR = 0.003  # relative model-error floor of a frequency [-]
+DAMPING_FLOOR_ABS = 1e-3  # absolute floor of a damping ratio [-]
+DAMPING_FLOOR_REL = 0.05  # relative floor of a model damping ratio [-]
+REPLAY_FLOOR = 0.05  # relative model-error floor of a replayed signal [-]
+MATCH_GATE = 0.03  # estimates further than this from a model mode are not scored [-]
+DIAG_GATE = 0.15  # ... and not shown in the frequency diagnostics [-]
+MIN_SNR = 10.0
+SIGNIFICANCE = 0.999
+UNEXPLAINED_FACTOR = 1.5
+MIN_GAIN = 0.10  # smallest relative held-out gain of an accepted extension
+OUTLIER = 5.0  # a normalised residual counts at most this much in the held-out chi2
+REPLAY_GROUPS: dict[str, tuple[str, ...]] = {
+    "jib_gyro": ("jib_gyro_x", "jib_gyro_y", "jib_gyro_z"),
+    "jib_acc": ("jib_acc_x", "jib_acc_y", "jib_acc_z"),
+    "tower_gyro": ("tower_gyro_x", "tower_gyro_y", "tower_gyro_z"),
+    "tower_acc": ("tower_acc_x", "tower_acc_y", "tower_acc_z"),
+    "sway": ("sway_x", "sway_y"),
+    "drives": ("gamma_dot", "x_tr_dot", "l_dot"),
+}
+_ABS_FLOOR = {"jib_gyro": 1e-5, "jib_acc": 1e-4, "tower_gyro": 1e-5, "tower_acc": 1e-4,
+              "sway": 1e-5, "drives": 1e-4}  # fmt: skip
+_CMD = ("gamma_ddot_cmd", "x_tr_ddot_cmd", "l_ddot_cmd")
+_VEL = ("gamma_dot", "x_tr_dot", "l_dot")
+
+
+class IdentificationError(ValueError):
+    """The campaign cannot be diagnosed (too few usable experiments or modes)."""
+
+
+# ================================================================ data
+@dataclass
+class ModalTerm:
+    """One identified mode matched to a model mode of the calibrated base model."""
+
+    exp_id: str
+    direction: str
+    kind: str
+    f_meas: float  # [Hz]
+    f_std: float
+    z_meas: float  # [-]
+    z_std: float
+    f_model: float  # [Hz]
+    sens: dict[str, float]  # d zeta_model / d zeta_{structural, pendulum}
+    payload: float
+    trolley: float
+    rope: float
+    scored: bool  # within MATCH_GATE
+    mode: int = -1  # index of the model mode
+    f_extra: float = 0.0  # extra uncertainty seen on the base model's own replay [Hz]
+    z_extra: float = 0.0  # ... of the damping ratio [-]
+
+    @property
+    def rel_error(self) -> float:
+        """(f_meas - f_model) / f_model."""
+        return (self.f_meas - self.f_model) / self.f_model
+
+    def zeta_model(self, effects: dict) -> float:
+        """Model damping ratio of this mode with ``effects``."""
+        zs = effects.get("structural_damping", {}).get("zeta_s", 0.0)
+        zp = effects.get("pendulum_damping", {}).get("zeta_p", 0.0)
+        return zs * self.sens["structural"] + zp * self.sens["pendulum"]
+
+    def residuals(self, effects: dict) -> tuple[float, float]:
+        """Normalised frequency and damping residuals."""
+        sf = math.sqrt(self.f_std**2 + (FREQ_FLOOR * self.f_model) ** 2 + self.f_extra**2)
+        rf = (self.f_meas - self.f_model) / sf
+        zm = self.zeta_model(effects)
+        sz = math.sqrt(self.z_std**2 + DAMPING_FLOOR_ABS**2 + (DAMPING_FLOOR_REL * zm) ** 2
+                       + self.z_extra**2)  # fmt: skip
+        return rf, (self.z_meas - zm) / sz
+
+
+@dataclass
+class ReplayResult:
+    """Replay of one experiment: per group NRMSE and z, sample residuals, signals."""
+
+    exp_id: str
+    nrmse: dict[str, float]
+    z: dict[str, float]
+    scaled: np.ndarray  # sample residuals / sqrt(denominator): sum of squares = sum z^2
+    t: np.ndarray
+    signals: dict[str, np.ndarray]  # simulated channel values at the measured times
+    status: str = "ok"
+
+
+@dataclass
+class _Exp:
+    exp: Experiment
+    split: str
+    terms: list[ModalTerm] = field(default_factory=list)
+    has_cmd: bool = False
+    replayable: bool = False
+    noise: dict[str, float] = field(default_factory=dict)
+    floor: dict[str, float] = field(default_factory=dict)  # relative replay floor per channel
+    notes: list[str] = field(default_factory=list)
+
+
+# ============================================================ helpers
+def _noise_std(y: np.ndarray) -> float:
+    """White-noise standard deviation from a Savitzky-Golay (11, 5) residual."""
+    from scipy.signal import savgol_coeffs, savgol_filter
+
+    if len(y) < 15:
+        return 0.0
+    h0 = savgol_coeffs(11, 5)[5]
+    r = y - savgol_filter(y, 11, 5)
+    return float(np.std(r[5:-5]) / math.sqrt(1.0 - h0))
+
+
+class blas_threads:
+    """Context manager limiting the OpenBLAS threads of numpy / scipy (best effort).
+
+    The diagnosis performs many small dense products and eigenproblems for
+    which BLAS threading on a busy machine costs more than it gains.
+    """
+
+    _SYMS = (("scipy_openblas_set_num_threads64_", "scipy_openblas_get_num_threads64_"),
+             ("scipy_openblas_set_num_threads", "scipy_openblas_get_num_threads"),
+             ("openblas_set_num_threads", "openblas_get_num_threads"))  # fmt: skip
+
+    def __init__(self, n: int | None = 1) -> None:
+        self.n = n
+        self._saved: list = []
+
+    def _libs(self) -> list:
+        import ctypes
+
+        try:
+            with open("/proc/self/maps") as fh:
+                paths = {ln.split()[-1] for ln in fh if "openblas" in ln and "/" in ln}
+        except OSError:  # pragma: no cover - not Linux
+            return []
+        out = []
+        for path in sorted(paths):
+            try:
+                lib = ctypes.CDLL(path)
+            except OSError:  # pragma: no cover
+                continue
+            for set_name, get_name in self._SYMS:
+                if hasattr(lib, set_name) and hasattr(lib, get_name):
+                    out.append((getattr(lib, set_name), getattr(lib, get_name)))
+                    break
+        return out
+
+    def __enter__(self) -> blas_threads:
+        if self.n is not None:
+            for set_f, get_f in self._libs():
+                self._saved.append((set_f, int(get_f())))
+                set_f(int(self.n))
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for set_f, n in self._saved:
+            set_f(n)
+        self._saved = []
+
+
+def _phase_floor(t: np.ndarray, y: np.ndarray, dt: float) -> float:
+    """Relative replay floor of an oscillatory channel implied by the frequency floor.
+
+    A relative frequency error ``FREQ_FLOOR`` at the channel's RMS frequency
+    ``f_c = rms(y') / (2 pi rms(y))`` accumulates a phase error whose RMS over a
+    record of length ``T`` is ``2 pi f_c FREQ_FLOOR T / sqrt(3)``; the floor is
+    that (at least ``REPLAY_FLOOR``, at most 1).
+    """
+    from scipy.signal import savgol_filter
+
+    yc = y - y.mean()
+    s = float(np.sqrt(np.mean(yc**2)))
+    if len(y) < 15 or s == 0.0:
+        return REPLAY_FLOOR
+    d = savgol_filter(y, 11, 5, deriv=1, delta=dt)
+    fc = float(np.sqrt(np.mean(d**2))) / (2.0 * np.pi * s)
+    T = float(t[-1] - t[0])
+    return float(np.clip(2.0 * np.pi * fc * FREQ_FLOOR * T / math.sqrt(3.0), REPLAY_FLOOR, 1.0))
+
+
+def split_ids(ids: Sequence[str]) -> tuple[list[str], list[str]]:
+    """Deterministic calibration / held-out split: ids sorted, taken alternately."""
+    s = sorted(ids)
+    return s[0::2], s[1::2]
+
+
+def _op_during(exp: Experiment) -> OperatingPoint:
+    return exp.modal_operating_point()
+
+
+def _clean(v):
+    """JSON-ready copy: numpy scalars to floats, non-finite to None."""
+    if isinstance(v, dict):
+        return {str(k): _clean(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_clean(x) for x in v]
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        f = float(v)
+        return f if math.isfinite(f) else None
+    if isinstance(v, np.ndarray):
+        return _clean(v.tolist())
+    return v
+
+
+def _atomic_write(path: str | os.PathLike, data: bytes) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+# ========================================================== diagnosis
+class Diagnosis:
+    """State of one diagnosis run (see :func:`identify`)."""
+
+    def __init__(self, campaign: Campaign, extensions: Sequence[str] | None = None,
+                 min_snr: float = MIN_SNR) -> None:  # fmt: skip
+        self.campaign = campaign
+        self.nominal = campaign.load_parameters()
+        self.params = self.nominal
+        self.min_snr = min_snr
+        names = list(extensions) if extensions is not None else available_extensions()
+        for n in names:
+            get_extension(n)._require()
+        self.extensions = names
+        if len(campaign.experiments) < 2:
+            raise IdentificationError(
+                f"{campaign.path or 'campaign'}: {len(campaign.experiments)} experiment(s); the "
+                "diagnosis needs at least 2 (a calibration and a held-out split)"
+            )
+        cal, held = split_ids(campaign.ids)
+        self.split = {"calibration": cal, "held_out": held}
+        self.exps: dict[str, _Exp] = {}
+        for e in campaign.experiments:
+            self.exps[e.id] = _Exp(e, "calibration" if e.id in cal else "held_out")
+        self.s_jib, self.s_tower = campaign.sensor_positions()
+        self.notes: list[str] = []
+        self.calibration = None
+        self._estimates: dict[str, dict[str, list]] = {}
+        self._replay_cache: dict[tuple, ReplayResult | None] = {}
+
+    # ------------------------------------------------------------ estimates
+    def estimate(self) -> None:
+        """Identified modes of every experiment and direction (once)."""
+        from crane_env.estimators import DIRECTION_CHANNELS, SWAY_CHANNEL, experiment_modes
+
+        for eid, ed in self.exps.items():
+            e = ed.exp
+            ed.has_cmd = all(e.has(c) for c in _CMD)
+            ed.replayable = e.excitation != "free_decay"
+            if not ed.replayable:
+                ed.notes.append("free_decay: not replayed (initial disturbance unknown)")
+            out = {}
+            for d in ("radial", "slewing"):
+                chans = DIRECTION_CHANNELS[d]
+                if e.has(SWAY_CHANNEL[d]):
+                    chans = (*chans, SWAY_CHANNEL[d])
+                try:
+                    out[d] = experiment_modes(e, d, channels=chans, min_snr=self.min_snr)
+                except ValueError as exc:
+                    ed.notes.append(f"{d}: no modal estimates ({exc})")
+                    out[d] = []
+            self._estimates[eid] = out
+            for g, cols in REPLAY_GROUPS.items():
+                for c in cols:
+                    if e.has(c):
+                        ed.noise[c] = _noise_std(e.column(c))
+                        floor = _phase_floor(e.t, e.column(c), e.nominal_dt)
+                        ed.floor[c] = REPLAY_FLOOR if g == "drives" else floor
+
+    def _modal(self, params: CraneParameters, e: Experiment):
+        from crane_env.estimators import window_position
+        from crane_env.modal import modal_analysis
+
+        x_tr, l = window_position(e)
+        return modal_analysis(CraneModel(params, _op_during(e)), x_tr, l, check=False)
+
+    def calibrate(self) -> None:
+        """Eq. (54) on the calibration split's structural frequencies."""
+        from crane_env.calibration import (
+            CalibrationError,
+            FrequencyMeasurement,
+            calibrate,
+        )
+        from crane_env.estimators import STRUCTURAL_KINDS, match_modes, window_position
+
+        meas = []
+        for eid in self.split["calibration"]:
+            e = self.exps[eid].exp
+            res = self._modal(self.nominal, e)
+            op = _op_during(e)
+            x_tr, l = window_position(e)
+            for d, est in self._estimates[eid].items():
+                for mt in match_modes(est, res, d, kinds=STRUCTURAL_KINDS, rel_tol=0.25):
+                    est_f, est_s = mt.estimate.frequency, mt.estimate.frequency_std
+                    meas.append(FrequencyMeasurement(
+                        op.payload_mass, op.hook_mass, op.sling_length, l, x_tr, d,
+                        est_f, est_s, mt.kind, eid))  # fmt: skip
+        try:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                self.calibration = calibrate(self.nominal, meas)
+            for w in caught:
+                self.notes.append(f"calibration: {w.message}")
+            self.params = self.calibration.params
+        except CalibrationError as exc:
+            self.notes.append(f"calibration not possible ({exc}); nominal stiffnesses used")
+            self.calibration = None
+            self.params = self.nominal
+
+    def build_terms(self) -> None:
+        """Modal terms of every experiment against the calibrated base model."""
+        from crane_env.estimators import match_modes, window_position
+
+        for eid, ed in self.exps.items():
+            e = ed.exp
+            res = self._modal(self.params, e)
+            xw, lw = window_position(e)
+            model = CraneModel(self.params, _op_during(e))
+            x0, l0 = float(e.column("x_tr")[0]), float(e.column("l")[0])
+            basis = modal_damping_basis(model, x0, l0)
+            sens = {k: projected_damping_ratios(res, D) for k, D in basis.items()}
+            ed.terms = []
+            for d, est in self._estimates[eid].items():
+                for mt in match_modes(est, res, d, rel_tol=DIAG_GATE):
+                    s = mt.estimate
+                    ed.terms.append(ModalTerm(
+                        eid, d, mt.kind, s.frequency, s.frequency_std, s.damping, s.damping_std,
+                        mt.model_frequency, {k: float(v[mt.mode]) for k, v in sens.items()},
+                        e.modal_operating_point().payload_mass, xw, lw,
+                        abs(mt.relative_error) <= MATCH_GATE, mt.mode,
+                    ))  # fmt: skip
+            if ed.replayable:
+                self._bias_correct(ed, res)
+
+    def _bias_correct(self, ed: _Exp, res) -> None:
+        """Uncertainty of the linear modal prediction, seen on the base model's own replay.
+
+        The replayed base model (noise-free) goes through the same estimator and
+        window as the measurement; per linear mode the difference between the
+        apparent and the linear frequency / damping (amplitude-dependent
+        frequencies after large sway, forced components, estimator bias) is
+        added to that term's uncertainty. A mode the estimator cannot recover
+        from the model's own response is dropped from the score.
+        """
+        from crane_env.estimators import (
+            DIRECTION_CHANNELS,
+            SWAY_CHANNEL,
+            experiment_modes,
+            free_window,
+            match_modes,
+        )
+
+        e = ed.exp
+        rep = self.replay(e.id, {})
+        if rep is None or not rep.signals:
+            return
+        cols = {c: e.column(c) for c in e.columns}
+        cols.update({c: v for c, v in rep.signals.items() if c in cols})
+        sim = e.with_data(cols)
+        win = free_window(e)
+        for d in ("radial", "slewing"):
+            chans = DIRECTION_CHANNELS[d]
+            if e.has(SWAY_CHANNEL[d]):
+                chans = (*chans, SWAY_CHANNEL[d])
+            try:
+                est = experiment_modes(sim, d, channels=chans, min_snr=self.min_snr, window=win)
+            except ValueError:
+                continue
+            app = {m.mode: m.estimate for m in match_modes(est, res, d, rel_tol=DIAG_GATE)}
+            for t in ed.terms:
+                if t.direction != d:
+                    continue
+                if t.mode in app:
+                    t.f_extra = abs(app[t.mode].frequency - t.f_model)
+                    t.z_extra = abs(app[t.mode].damping)
+                else:
+                    t.scored = False
+
+    # ---------------------------------------------------------------- replay
+    def replay(self, eid: str, effects: dict) -> ReplayResult | None:
+        """Time-domain replay of one experiment with ``effects`` (cached)."""
+        key = (eid, json.dumps(effects, sort_keys=True))
+        if key not in self._replay_cache:
+            self._replay_cache[key] = self._replay(self.exps[eid], effects)
+        return self._replay_cache[key]
+
+    def _replay(self, ed: _Exp, effects: dict) -> ReplayResult | None:
+        from crane_env.virtual import relative_equilibrium
+
+        e = ed.exp
+        if not ed.replayable:
+            return None
+        cols = [c for c in ("gamma", "x_tr", "l", *_VEL, *_CMD) if e.has(c)]
+        tg, data, _ = e.resample(columns=cols)
+        if len(tg) < 3:
+            return None
+        dt_s = float(tg[1] - tg[0])
+        per = max(1, round(dt_s / 0.01))
+        dt_model = dt_s / per
+        op_pl = e.operating_point()
+        op_h = OperatingPoint(0.0, e.hook_mass, e.sling_length)
+        g0, xt0, l0 = data["gamma"][0], data["x_tr"][0], data["l"][0]
+        v0 = np.array([data[c][0] for c in _VEL])
+        if e.excitation == "set_down":
+            model = build_model(self.params, op_h, effects, dt_model)
+            x0 = build_model(self.params, op_pl).rest_state(g0, xt0, l0)
+            x0[8:10] = 0.0
+        elif e.excitation == "lift_off":
+            model = build_model(self.params, op_pl, effects, dt_model)
+            x0 = model.rest_state(g0, xt0, l0)
+            x0[:8] = build_model(self.params, op_h).rest_state(g0, xt0, l0)[:8]
+        elif e.excitation == "emergency_stop" and abs(v0[0]) > 0:
+            model = build_model(self.params, op_pl, effects, dt_model)
+            x0 = relative_equilibrium(model, xt0, l0, float(v0[0]))
+            x0[10] = g0
+        else:
+            model = build_model(self.params, op_pl, effects, dt_model)
+            x0 = model.rest_state(g0, xt0, l0)
+        x0[23:26] = v0
+        if ed.has_cmd:
+            table = np.column_stack([data[c][:-1] for c in _CMD])
+            filt = True
+        else:
+            table = np.column_stack([np.diff(data[c]) / dt_s for c in _VEL])
+            filt = False
+        vmax = np.max(np.abs(np.column_stack([data[c] for c in _VEL])), axis=0)
+        model.lim = model.lim.copy()
+        model.lim[:, 1] = np.maximum(model.lim[:, 1], np.max(np.abs(table), axis=0) * 1.000001)
+        model.lim[:, 0] = np.maximum(model.lim[:, 0], vmax * 1.000001 + 1e-9)
+        t_end = dt_s * len(table)
+        if hasattr(model, "effects"):
+            tr = model.simulate(x0, table, t_end, dt_s, filter_commands=filt)
+        else:
+            tr = model.simulate(x0, table, t_end, dt_s)
+        idx = np.clip(np.rint((e.t - tg[0]) / dt_s).astype(int) * per, 0, len(tr.t) - 1)
+        if tr.status != "ok" or len(tr.t) < len(table) * per + 1:
+            return ReplayResult(e.id, {}, {}, np.full(1, 1e3), e.t, {}, tr.status)
+        A = np.vstack([tr.a, tr.a[-1:]])
+        S = np.empty((len(idx), 12))
+        for r, i in enumerate(idx):
+            s = model.sensors(tr.x[i], A[i], self.s_jib, self.s_tower)
+            S[r] = np.concatenate([s["jib_gyro"], s["jib_acc"], s["tower_gyro"], s["tower_acc"]])
+        sim: dict[str, np.ndarray] = {}
+        names = [c for g in ("jib_gyro", "jib_acc", "tower_gyro", "tower_acc")
+                 for c in REPLAY_GROUPS[g]]  # fmt: skip
+        for j, c in enumerate(names):
+            sim[c] = S[:, j]
+        sim["sway_x"], sim["sway_y"] = tr.x[idx, 6], tr.x[idx, 7]
+        for c, j in zip(_VEL, (23, 24, 25), strict=True):
+            sim[c] = tr.x[idx, j]
+        nrmse, z, scaled = {}, {}, []
+        for g, chans in REPLAY_GROUPS.items():
+            chans = tuple(c for c in chans if e.has(c))
+            if not chans or (g == "drives" and not ed.has_cmd):
+                continue  # encoder-driven replay reproduces the drives by construction
+            num = den_sig = den = 0.0
+            res_g = []
+            for c in chans:
+                y = e.column(c)
+                r = y - sim[c]
+                if g != "drives":
+                    r = r - r.mean()  # unknown constant bias
+                yc = y - y.mean()
+                num += float(r @ r)
+                den_sig += float(yc @ yc)
+                n = len(y)
+                den += n * (ed.noise.get(c, 0.0) ** 2 + ed.floor.get(c, REPLAY_FLOOR) ** 2
+                            * float(yc @ yc) / n + _ABS_FLOOR[g] ** 2)  # fmt: skip
+                res_g.append(r)
+            nrmse[g] = math.sqrt(num / den_sig) if den_sig > 0 else 0.0
+            z[g] = math.sqrt(num / den)
+            scaled.append(np.concatenate(res_g) / math.sqrt(den))
+        return ReplayResult(e.id, nrmse, z, np.concatenate(scaled) if scaled else np.zeros(0),
+                            e.t, sim)  # fmt: skip
+
+    def drive_residuals(self, eid: str, tau: float) -> np.ndarray:
+        """Scaled residuals of the drive encoder speeds for commands lagged by ``tau`` [s].
+
+        The drives are decoupled from the structure in the model (the drive
+        coordinates follow the applied accelerations), so the drive model alone
+        -- lag, then the limits of :func:`crane_env.kernels.drive_accel` --
+        predicts them; normalised like the replay's ``drives`` group (the sum
+        of squares is that group's ``z^2``).
+        """
+        from crane_env import kernels
+        from crane_env.extensions import lag_filter
+
+        ed = self.exps[eid]
+        e = ed.exp
+        tg, data, _ = e.resample(columns=[*_CMD, *_VEL, "x_tr", "l", "gamma"])
+        dt_s = float(tg[1] - tg[0])
+        per = max(1, round(dt_s / 0.01))
+        dt = dt_s / per
+        u = np.repeat(np.column_stack([data[c][:-1] for c in _CMD]), per, axis=0)
+        a, _ = lag_filter(u, tau, dt)
+        lim = build_model(self.params, e.operating_point()).lim.copy()
+        vmax = np.max(np.abs(np.column_stack([data[c] for c in _VEL])), axis=0)
+        lim[:, 1] = np.maximum(lim[:, 1], np.max(np.abs(u), axis=0) * 1.000001)
+        lim[:, 0] = np.maximum(lim[:, 0], vmax * 1.000001 + 1e-9)
+        x = np.zeros(26)
+        x[10:13] = [data["gamma"][0], data["x_tr"][0], data["l"][0]]
+        x[23:26] = [data[c][0] for c in _VEL]
+        v = np.empty((len(tg), 3))
+        v[0] = x[23:26]
+        b = np.empty(3)
+        for k in range(len(a)):
+            kernels.drive_accel(x, a[k], lim, dt, b)
+            x[10:13] += x[23:26] * dt + 0.5 * b * dt * dt
+            x[23:26] += b * dt
+            if (k + 1) % per == 0:
+                v[(k + 1) // per] = x[23:26]
+        idx = np.clip(np.rint((e.t - tg[0]) / dt_s).astype(int), 0, len(tg) - 1)
+        res, den = [], 0.0
+        for j, c in enumerate(_VEL):
+            y = e.column(c)
+            yc = y - y.mean()
+            res.append(y - v[idx, j])
+            den += len(y) * (ed.noise.get(c, 0.0) ** 2 + REPLAY_FLOOR**2 * float(yc @ yc) / len(y)
+                             + _ABS_FLOOR["drives"] ** 2)  # fmt: skip
+        return np.concatenate(res) / math.sqrt(den)
+
+    # ----------------------------------------------------------------- costs
+    def terms(self, ids: Sequence[str], effects: dict, replay: bool = True,
+              modal: bool = True, drive_only: bool = False) -> dict[str, np.ndarray]:  # fmt: skip
+        """Normalised residuals of ``ids``: frequency, damping and replay z terms."""
+        rf, rz, rr = [], [], []
+        for eid in ids:
+            ed = self.exps[eid]
+            if modal:
+                for t in ed.terms:
+                    if t.scored:
+                        a, b = t.residuals(effects)
+                        rf.append(a)
+                        rz.append(b)
+            if replay and ed.replayable and (ed.has_cmd or not drive_only):
+                rep = self.replay(eid, effects)
+                if rep is not None:
+                    rr.extend(rep.z.values() if rep.z else [1e3])
+        return {"frequency": np.array(rf), "damping": np.array(rz), "replay": np.array(rr)}
+
+    @staticmethod
+    def chi2(terms: dict[str, np.ndarray]) -> tuple[float, int]:
+        """Robust sum of squares (each ``|r|`` capped at ``OUTLIER``) and number of terms."""
+        c = sum(float(np.sum(np.minimum(np.abs(v), OUTLIER) ** 2)) for v in terms.values())
+        return c, sum(len(v) for v in terms.values())
+
+    @staticmethod
+    def outliers(terms: dict[str, np.ndarray]) -> int:
+        """Number of terms beyond ``OUTLIER`` standard errors."""
+        return int(sum(np.sum(np.abs(v) > OUTLIER) for v in terms.values()))
+
+    # ------------------------------------------------------------------- fit
+    def fit(self, name: str, fixed: dict) -> dict | None:
+        """Fit extension ``name`` on the calibration split with ``fixed`` effects held."""
+        from scipy.optimize import least_squares
+
+        ext = get_extension(name)
+        cal = self.split["calibration"]
+        if ext.needs and not any(all(self.exps[i].exp.has(c) for c in ext.needs) for i in cal):
+            return None
+        pnames = [p.name for p in ext.parameters]
+        lo, hi = ext.bounds()
+
+        def effects_of(th: np.ndarray) -> dict:
+            return {**fixed, name: dict(zip(pnames, (float(v) for v in th), strict=True))}
+
+        if ext.affects == "damping":
+
+            def resid(th):
+                return self.terms(cal, effects_of(th), replay=False)["damping"]
+
+            x0 = np.array([p.default for p in ext.parameters])
+            diff_step = 1e-4
+        elif ext.affects == "drives":
+            ids = [i for i in cal if self.exps[i].has_cmd]
+            if not ids:
+                return None
+
+            def resid(th):
+                return np.concatenate([self.drive_residuals(i, float(th[0])) for i in ids])
+
+            # coarse scan of the time constant, then least squares from the best point
+            grid = np.concatenate([[0.0], np.geomspace(0.01, hi[0], 12)])
+            cs = [float(np.sum(resid(np.array([g])) ** 2)) for g in grid]
+            x0 = np.array([grid[int(np.argmin(cs))]])
+            diff_step = 1e-3
+        else:  # pragma: no cover - unavailable extensions are refused earlier
+            return None
+        x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
+        # robust loss for the modal terms (one mistaken estimate must not pull the fit)
+        loss = "soft_l1" if ext.affects == "damping" else "linear"
+        sol = least_squares(resid, x0, bounds=(lo, hi), method="trf", diff_step=diff_step,
+                            xtol=1e-10, ftol=1e-10, max_nfev=60, loss=loss,
+                            f_scale=OUTLIER / 2)  # fmt: skip
+        r_all = resid(sol.x)
+        k = len(pnames)
+        if ext.affects == "damping":
+            # raw Jacobian (the robust loss scales sol.jac); covariance from the inliers
+            J = np.empty((len(r_all), k))
+            for i in range(k):
+                h = 1e-6 * max(1.0, abs(sol.x[i]))
+                th = sol.x.copy()
+                th[i] = th[i] + h if th[i] + h <= hi[i] else th[i] - h
+                J[:, i] = (resid(th) - r_all) / (th[i] - sol.x[i])
+            keep = np.abs(r_all) <= OUTLIER
+            if keep.sum() > k:
+                J, r = J[keep], r_all[keep]
+            else:
+                r = r_all
+            m = len(r)
+        else:
+            J, r = sol.jac, r_all
+            m = len(ids)  # drives: one term per record
+        try:
+            cov = np.linalg.inv(J.T @ J)
+        except np.linalg.LinAlgError:
+            cov = np.linalg.pinv(J.T @ J)
+        cov *= max(1.0, float(r @ r) / max(1, m - k))
+        std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        vals = {n: float(v) for n, v in zip(pnames, sol.x, strict=True)}
+        ci = {n: [float(max(lo[i], sol.x[i] - 1.959964 * std[i])),
+                  float(min(hi[i], sol.x[i] + 1.959964 * std[i]))]
+              for i, n in enumerate(pnames)}  # fmt: skip
+        # information criteria on the fitted terms of the calibration split
+        if ext.affects == "damping":
+            r0 = self.terms(cal, fixed, replay=False)["damping"]
+        else:
+            r0 = resid(np.zeros(k))
+        c_base = float(np.sum(np.minimum(np.abs(r0), OUTLIER) ** 2))
+        c_ext = float(np.sum(np.minimum(np.abs(r_all), OUTLIER) ** 2))
+        n_obs = len(r_all) if ext.affects == "damping" else m
+        return {
+            "effect": name, "values": vals, "ci95": ci, "std": dict(zip(pnames, std.tolist(),
+                                                                       strict=True)),
+            "calibration_chi2": {"before": c_base, "after": c_ext, "n": n_obs},
+            "delta_aic": c_ext - c_base + 2 * k, "delta_bic": c_ext - c_base + k * math.log(
+                max(n_obs, 2)), "k": k,
+        }  # fmt: skip
+
+    # ------------------------------------------------------------- selection
+    def select(self) -> tuple[list[dict], dict, list[dict]]:
+        """Greedy forward selection; returns findings, final effects and all candidates."""
+        from scipy.stats import chi2 as chi2_dist
+
+        held = self.split["held_out"]
+        effects: dict = {}
+        findings, candidates = [], []
+        remaining = list(self.extensions)
+        while remaining:
+            c0, n0 = self.chi2(self.terms(held, effects))
+            e0 = math.sqrt(c0 / max(n0, 1))
+            round_c = []
+            for name in remaining:
+                f = self.fit(name, effects)
+                if f is None:
+                    candidates.append({"effect": name, "on_top_of": sorted(effects),
+                                       "applicable": False,
+                                       "reason": f"needs columns {list(get_extension(name).needs)}"
+                                       " in the calibration split"})  # fmt: skip
+                    continue
+                eff = {**effects, name: f["values"]}
+                c1, n1 = self.chi2(self.terms(held, eff))
+                e1 = math.sqrt(c1 / max(n1, 1))
+                thr = float(chi2_dist.ppf(SIGNIFICANCE, f["k"]))
+                gain = (e0 - e1) / e0 if e0 > 0 else 0.0
+                ok = (c0 - c1) > thr and f["delta_bic"] < 0 and gain > MIN_GAIN
+                f.update({
+                    "on_top_of": sorted(effects), "applicable": True,
+                    "held_out": {"before": e0, "after": e1, "relative_gain": gain,
+                                 "chi2_before": c0, "chi2_after": c1, "n_terms": n1,
+                                 "threshold_delta_chi2": thr},
+                    "significant": bool(ok),
+                })  # fmt: skip
+                candidates.append(f)
+                round_c.append(f)
+            best = [f for f in round_c if f["significant"]]
+            if not best:
+                break
+            b = min(best, key=lambda f: (f["held_out"]["chi2_after"], f["delta_bic"]))
+            effects = {**effects, b["effect"]: b["values"]}
+            findings.append(b)
+            remaining.remove(b["effect"])
+        return findings, effects, candidates
+
+    # -------------------------------------------------------------- reports
+    def base_summary(self) -> dict:
+        """Errors of the calibrated base model on every experiment."""
+        by: dict[tuple[str, str], list[ModalTerm]] = {}
+        for ed in self.exps.values():
+            for t in ed.terms:
+                by.setdefault((t.direction, t.kind), []).append(t)
+        freq = []
+        for (d, k), ts in sorted(by.items()):
+            rel = np.array([t.rel_error for t in ts])
+            z = np.array([t.z_meas for t in ts])
+            zs = np.array([max(t.z_std, 1e-12) for t in ts])
+            w = 1.0 / (zs**2 + DAMPING_FLOOR_ABS**2)
+            row = {"direction": d, "kind": k, "n": len(ts), "n_scored": sum(t.scored for t in ts),
+                   "rms_relative_error": float(np.sqrt(np.mean(rel**2))),
+                   "max_abs_relative_error": float(np.max(np.abs(rel))),
+                   "mean_measured_damping": float(np.sum(w * z) / np.sum(w)),
+                   "mean_model_damping": 0.0, "slopes": {}}  # fmt: skip
+            for var in ("payload", "trolley", "rope"):
+                x = np.array([getattr(t, var) for t in ts])
+                if np.unique(np.round(x, 6)).size >= 2:
+                    A = np.column_stack([np.ones_like(x), x - x.mean()])
+                    coef, *_ = np.linalg.lstsq(A, rel, rcond=None)
+                    row["slopes"][var] = float(coef[1])
+            freq.append(row)
+        replay = {}
+        per_exp = {}
+        for eid, ed in self.exps.items():
+            rep = self.replay(eid, {}) if ed.replayable else None
+            if rep is not None and rep.nrmse:
+                per_exp[eid] = {"nrmse": rep.nrmse, "z": rep.z}
+                for g, v in rep.nrmse.items():
+                    replay.setdefault(g, []).append(v)
+        out = {
+            "calibration": self.calibration.to_dict() if self.calibration is not None else None,
+            "modes": freq,
+            "replay_nrmse": {g: float(np.mean(v)) for g, v in replay.items()},
+            "replay_per_experiment": per_exp,
+        }
+        return out
+
+
+# ============================================================== public API
+@dataclass
+class IdentifyResult:
+    """What :func:`identify` found: ``report`` is the report.json content."""
+
+    report: dict
+    diagnosis: Diagnosis
+    effects: dict
+    seconds: float
+
+
+def identify(campaign: str | os.PathLike | Campaign, extensions: Sequence[str] | None = None,
+             min_snr: float = MIN_SNR, threads: int | None = 1) -> IdentifyResult:  # fmt: skip
+    """Diagnose a campaign (module docstring): verdict, findings, base model errors.
+
+    Parameters
+    ----------
+    campaign
+        Campaign directory (read and validated by :func:`crane_env.campaign.read_campaign`)
+        or a :class:`Campaign`.
+    extensions
+        Extensions to try (default: every available one).
+    min_snr
+        Smallest amplitude / standard error of a used modal estimate.
+    threads
+        OpenBLAS threads during the diagnosis (:class:`blas_threads`; None: unchanged).
+
+    Returns
+    -------
+    IdentifyResult
+
+    Raises
+    ------
+    FileNotFoundError
+        No ``campaign.toml``.
+    crane_env.campaign.CampaignError
+        Malformed campaign (file, experiment id and row named).
+    IdentificationError
+        Fewer than two experiments, or no mode scored in the held-out split.
+    NotImplementedError
+        A requested extension is not available yet.
+    """
+    for n in extensions or ():
+        get_extension(n)._require()  # before reading anything
+    with blas_threads(threads):
+        return _identify(campaign, extensions, min_snr)
+
+
+def _identify(campaign, extensions, min_snr) -> IdentifyResult:
+    from scipy.stats import chi2 as chi2_dist
+
+    t0 = time.perf_counter()
+    camp = campaign if isinstance(campaign, Campaign) else read_campaign(campaign)
+    dg = Diagnosis(camp, extensions, min_snr)
+    dg.estimate()
+    dg.calibrate()
+    dg.build_terms()
+    held = dg.split["held_out"]
+    base_terms = dg.terms(held, {})
+    c0, n0 = dg.chi2(base_terms)
+    if n0 == 0:
+        raise IdentificationError(
+            f"{camp.path or 'campaign'}: nothing to score in the held-out split {held} (no mode "
+            "identified within the gate and no replayable experiment)"
+        )
+    findings, effects, candidates = dg.select()
+    c1, n1 = dg.chi2(dg.terms(held, effects))
+    limit = float(chi2_dist.ppf(SIGNIFICANCE, n0))
+    if not findings:
+        verdict = "none" if c0 <= UNEXPLAINED_FACTOR * limit else "unexplained"
+        if verdict == "none" and c0 > limit:
+            dg.notes.append(
+                f"marginal: held-out chi2 {c0:.1f} exceeds the {100 * SIGNIFICANCE:.1f} % "
+                f"quantile {limit:.1f} but not {UNEXPLAINED_FACTOR} times it"
+            )
+    else:
+        verdict = "explained" if c1 <= UNEXPLAINED_FACTOR * limit else "unexplained"
+    out_findings = []
+    for f in findings:
+        ext = REGISTRY[f["effect"]]
+        params = {n: {"value": f["values"][n], "ci95": f["ci95"][n]} for n in f["values"]}
+        ho = f["held_out"]
+        main = ext.main_parameter
+        evidence = (
+            f"{ext.description}: {main} = {f['values'][main]:.4g} (95 % CI "
+            f"{f['ci95'][main][0]:.4g} to {f['ci95'][main][1]:.4g} {ext.parameters[0].unit}) "
+            f"fitted on {len(dg.split['calibration'])} calibration experiments "
+            f"(chi2 {f['calibration_chi2']['before']:.1f} -> {f['calibration_chi2']['after']:.1f}"
+            f", dAIC {f['delta_aic']:.1f}, dBIC {f['delta_bic']:.1f}); on "
+            f"{len(held)} held-out experiments the normalised error falls from "
+            f"{ho['before']:.3g} to {ho['after']:.3g} (chi2 {ho['chi2_before']:.1f} -> "
+            f"{ho['chi2_after']:.1f}, threshold {ho['threshold_delta_chi2']:.1f})"
+        )
+        out_findings.append({
+            "effect": f["effect"], "parameters": params,
+            "held_out": {"before": ho["before"], "after": ho["after"],
+                         "relative_gain": ho["relative_gain"]},
+            "evidence": evidence,
+        })  # fmt: skip
+    base = dg.base_summary()
+    e0 = math.sqrt(c0 / n0)
+    e1 = math.sqrt(c1 / max(n1, 1))
+    base.update({
+        "held_out": {"error": e0, "chi2": c0, "n_terms": n0, "chi2_limit": limit,
+                     "final_error": e1, "final_chi2": c1,
+                     "outliers": dg.outliers(dg.terms(held, effects)),
+                     "terms": {k: len(v) for k, v in base_terms.items()}},
+        "split": dg.split,
+        "candidates": candidates,
+        "unavailable_extensions": {n: "not yet available: needs extra degrees of freedom in the "
+                                   "derivation; see issue 6"
+                                   for n, e in REGISTRY.items() if not e.available},
+        "floors": {"frequency_relative": FREQ_FLOOR, "damping_absolute": DAMPING_FLOOR_ABS,
+                   "damping_relative": DAMPING_FLOOR_REL, "replay_relative": REPLAY_FLOOR,
+                   "match_gate": MATCH_GATE, "significance": SIGNIFICANCE},
+        "notes": dg.notes + [f"{eid}: {n}" for eid, ed in dg.exps.items() for n in ed.notes],
+        "campaign": camp.path, "n_experiments": len(camp.experiments),
+    })  # fmt: skip
+    report = _clean({"verdict": verdict, "findings": out_findings, "base": base})
+    json.dumps(report, allow_nan=False)  # guard: no NaN anywhere
+    return IdentifyResult(report, dg, effects, time.perf_counter() - t0)
+
+
+# ================================================================ outputs
+def markdown_report(res: IdentifyResult) -> str:
+    """The validation note (Markdown) of a diagnosis."""
+    r = res.report
+    b = r["base"]
+    dg = res.diagnosis
+    L = [f"# Model validation note: {Path(b['campaign'] or 'campaign').name}", ""]
+    verdict_text = {
+        "none": "The calibrated base model explains the measurements within their uncertainty; "
+        "no model extension improves the prediction of held-out experiments significantly.",
+        "explained": "The base model misses effects that the measurements show; the extended "
+        "model below explains the held-out experiments within their uncertainty.",
+        "unexplained": "The measurements disagree with the model beyond their uncertainty, and "
+        "no available extension removes the disagreement. Treat the model as not validated.",
+    }[r["verdict"]]
+    L += [f"**Verdict: {r['verdict']}.** {verdict_text}", ""]
+    ho = b["held_out"]
+    L += ["## Data", "",
+          f"{b['n_experiments']} experiments; calibration split "
+          f"{len(b['split']['calibration'])}, held-out split {len(b['split']['held_out'])} "
+          "(ids sorted, taken alternately).", ""]  # fmt: skip
+    L += ["## Base model", ""]
+    cal = b["calibration"]
+    if cal is not None:
+        L += ["Stiffness factors calibrated by eq. (54) on the calibration split:", "",
+              "| stiffness | factor | 95 % CI |", "|---|---|---|"]  # fmt: skip
+        for n, d in cal["factors"].items():
+            ci = d.get("ci95")
+            L.append(f"| {n} | {d['value']:.4f} | "
+                     + (f"{ci[0]:.4f} to {ci[1]:.4f} |" if ci else "held |"))  # fmt: skip
+        L.append("")
+    else:
+        L += ["No calibration was possible; nominal stiffnesses are used.", ""]
+    L += ["### What the base model gets wrong", "",
+          "Frequency error per mode (measured minus model, relative) and the slope of the error "
+          "against payload [1/kg], trolley position [1/m] and rope length [1/m]; damping ratios "
+          "identified (weighted mean) against the base model's zero damping:", "",
+          f"(n: matched within {100 * DIAG_GATE:.0f} %, scored: within {100 * MATCH_GATE:.0f} % "
+          "and recovered from the model's own replay; the others are listed, not scored)", "",
+          "| direction | mode | n (scored) | rms error | max error | slope payload | "
+          "slope trolley | slope rope | measured damping |",
+          "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for m in b["modes"]:
+        s = m["slopes"]
+
+        def fmt(v):
+            return f"{v:.2e}" if v is not None else "-"
+
+        L.append(f"| {m['direction']} | {m['kind']} | {m['n']} ({m['n_scored']}) | "
+                 f"{100 * m['rms_relative_error']:.2f} % | "
+                 f"{100 * m['max_abs_relative_error']:.2f} % | {fmt(s.get('payload'))} | "
+                 f"{fmt(s.get('trolley'))} | {fmt(s.get('rope'))} | "
+                 f"{m['mean_measured_damping']:.4f} |")  # fmt: skip
+    L.append("")
+    if b["replay_nrmse"]:
+        L += ["Time-domain replay (each experiment simulated with its own drive motion), mean "
+              "normalised RMS error per channel group:", "",
+              "| group | NRMSE |", "|---|---|"]  # fmt: skip
+        L += [f"| {g} | {v:.3f} |" for g, v in b["replay_nrmse"].items()]
+        L.append("")
+    L += [f"On the held-out split the base model's normalised error is {ho['error']:.3g} over "
+          f"{ho['n_terms']} comparisons (chi2 {ho['chi2']:.1f}; the measurement uncertainty "
+          f"explains up to {ho['chi2_limit']:.1f} at {100 * SIGNIFICANCE:.1f} %).", ""]  # fmt: skip
+    L += ["## Candidate causes", "",
+          "| effect | on top of | parameters | held-out error before -> after | gain | dAIC | "
+          "dBIC | accepted |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for c in b["candidates"]:
+        on = ", ".join(c["on_top_of"]) or "base"
+        if not c["applicable"]:
+            L.append(f"| {c['effect']} | {on} | not applicable: {c['reason']} | | | | | no |")
+            continue
+        pv = ", ".join(f"{n} = {v:.4g}" for n, v in c["values"].items())
+        h = c["held_out"]
+        L.append(f"| {c['effect']} | {on} | {pv} | {h['before']:.3g} -> {h['after']:.3g} | "
+                 f"{100 * h['relative_gain']:.1f} % | {c['delta_aic']:.1f} | "
+                 f"{c['delta_bic']:.1f} | {'yes' if c['significant'] else 'no'} |")  # fmt: skip
+    L.append("")
+    for n in b["unavailable_extensions"]:
+        L.append(f"- `{n}`: not tested (needs extra degrees of freedom in the derivation).")
+    L.append("")
+    L += ["## Findings", ""]
+    if not r["findings"]:
+        L += [
+            "No cause named."
+            + (
+                " The residual is within the measurement uncertainty."
+                if r["verdict"] == "none"
+                else " The residual stays above the uncertainty."
+            ),
+            "",
+        ]
+    for f in r["findings"]:
+        ext = REGISTRY[f["effect"]]
+        L += [f"### {f['effect']}", "", f["evidence"] + ".", "",
+              "| parameter | value | 95 % CI | unit |", "|---|---|---|---|"]  # fmt: skip
+        for p in ext.parameters:
+            d = f["parameters"][p.name]
+            L.append(f"| {p.name} | {d['value']:.4g} | {d['ci95'][0]:.4g} to "
+                     f"{d['ci95'][1]:.4g} | {p.unit} |")  # fmt: skip
+        h = f["held_out"]
+        L += ["", f"Gain on the held-out split: {100 * h['relative_gain']:.1f} % "
+              f"({h['before']:.3g} -> {h['after']:.3g}).", ""]  # fmt: skip
+    if r["findings"]:
+        L += [
+            f"Extended model on the held-out split: normalised error {ho['final_error']:.3g} "
+            f"(chi2 {ho['final_chi2']:.1f}, limit {ho['chi2_limit']:.1f}).",
+            "",
+        ]
+    if b["notes"]:
+        L += ["## Notes", ""] + [f"- {n}" for n in b["notes"]] + [""]
+    L += [f"_Diagnosis time {res.seconds:.1f} s; floors: frequency {100 * FREQ_FLOOR:.1f} %, "
+          f"damping {DAMPING_FLOOR_ABS:g} + {100 * DAMPING_FLOOR_REL:.0f} %, replay "
+          f"{100 * REPLAY_FLOOR:.0f} %._", ""]  # fmt: skip
+    del dg
+    return "\n".join(L)
+
+
+def write_plots(res: IdentifyResult, directory: str | os.PathLike) -> list[Path]:
+    """Frequency-error (Fig. 3/4 style), damping and replay figures (PNG, atomic)."""
+    from crane_env.modal_plots import _plt
+
+    plt = _plt()
+    out_dir = Path(directory)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    dg = res.diagnosis
+    terms = [t for ed in dg.exps.values() for t in ed.terms]
+    written = []
+
+    def save(fig, name):
+        p = out_dir / name
+        fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=f".{name}.", suffix=".tmp")
+        os.close(fd)
+        try:
+            fig.savefig(tmp, dpi=110, format="png")
+            os.replace(tmp, p)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+        plt.close(fig)
+        written.append(p)
+
+    kinds = sorted({t.kind for t in terms})
+    colour = {k: f"C{i}" for i, k in enumerate(kinds)}
+    fig, axes = plt.subplots(2, 3, figsize=(12, 6.5), squeeze=False)
+    for i, d in enumerate(("radial", "slewing")):
+        for j, (var, label) in enumerate((("payload", "payload mass [kg]"),
+                                          ("trolley", "trolley position [m]"),
+                                          ("rope", "rope length [m]"))):  # fmt: skip
+            ax = axes[i, j]
+            for k in kinds:
+                ts = [t for t in terms if t.direction == d and t.kind == k]
+                if not ts:
+                    continue
+                ax.errorbar([getattr(t, var) for t in ts], [100 * t.rel_error for t in ts],
+                            yerr=[200 * t.f_std / t.f_model for t in ts], fmt="s", ms=4,
+                            color=colour[k], label=k)  # fmt: skip
+            ax.axhspan(-100 * FREQ_FLOOR, 100 * FREQ_FLOOR, color="0.9")
+            ax.axhline(0.0, color="0.5", lw=0.8)
+            ax.set_xlabel(label, fontsize=8)
+            ax.set_ylabel(f"{d}: f_meas / f_model - 1 [%]", fontsize=8)
+            ax.tick_params(labelsize=7)
+            if j == 0 and any(t.direction == d for t in terms):
+                ax.legend(fontsize=6)
+    fig.suptitle("Frequency error of the calibrated base model (grey band: 0.3 % floor)")
+    fig.tight_layout()
+    save(fig, "frequency_errors.png")
+
+    # Fig. 4 style: frequencies over the trolley position at the commonest payload and rope
+    try:
+        from crane_env.frequencies import FrequencyTable
+        from crane_env.modal import sweep
+        from crane_env.modal_plots import plot_sweep
+
+        pts = {(t.payload, t.rope) for t in terms}
+        if pts:
+            m, l = max(pts, key=lambda p: sum((t.payload, t.rope) == p for t in terms))
+            sel = [t for t in terms if (t.payload, t.rope) == (m, l)]
+            e0 = dg.exps[sel[0].exp_id].exp
+            tab = FrequencyTable(
+                "measured", np.array([t.payload for t in sel]),
+                np.full(len(sel), e0.hook_mass), np.array([t.rope for t in sel]),
+                np.full(len(sel), e0.sling_length), np.array([t.trolley for t in sel]),
+                tuple(t.direction for t in sel), np.array([t.f_meas for t in sel]),
+                np.array([t.z_meas for t in sel]), tuple(range(len(sel))),
+            )  # fmt: skip
+            tr = dg.params.trolley
+            xs = np.linspace(tr.min_position, tr.max_position, 30)
+            sw = sweep(dg.params, m, xs, l, e0.hook_mass, e0.sling_length)
+            fig = plot_sweep(sw, tab, g=dg.params.g)
+            save(fig, "figure4_trolley.png")
+    except Exception as exc:  # pragma: no cover - a figure must not fail the diagnosis
+        dg.notes.append(f"figure4_trolley.png not drawn: {exc}")
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for k in kinds:
+        ts = [t for t in terms if t.kind == k]
+        ax.errorbar([t.f_meas for t in ts], [t.z_meas for t in ts],
+                    yerr=[2 * t.z_std for t in ts], fmt="o", ms=4, color=colour[k],
+                    label=f"measured {k}")  # fmt: skip
+        ax.plot([t.f_model for t in ts], [t.zeta_model(res.effects) for t in ts], "x",
+                color=colour[k], ms=7)  # fmt: skip
+    ax.axhline(0.0, color="0.5", lw=0.8, label="base model")
+    ax.set_xscale("log")
+    ax.set_xlabel("natural frequency [Hz]")
+    ax.set_ylabel("damping ratio [-]")
+    ax.set_title("Damping: measured (2 sigma) and extended model (x)", fontsize=10)
+    ax.legend(fontsize=6)
+    fig.tight_layout()
+    save(fig, "damping.png")
+
+    shown = [i for i in dg.split["held_out"] if dg.exps[i].replayable][:2]
+    for eid in shown:
+        base = dg.replay(eid, {})
+        ext = dg.replay(eid, res.effects) if res.effects else None
+        if base is None or not base.signals:
+            continue
+        e = dg.exps[eid].exp
+        groups = [g for g in REPLAY_GROUPS if g in base.z]
+        fig, axes = plt.subplots(len(groups), 1, figsize=(9, 1.9 * len(groups)), squeeze=False)
+        for ax, g in zip(axes[:, 0], groups, strict=True):
+            c = max((c for c in REPLAY_GROUPS[g] if e.has(c)), key=lambda c: np.std(e.column(c)))
+            y = e.column(c)
+            bias = float(np.mean(y - base.signals[c])) if g != "drives" else 0.0
+            ax.plot(e.t, y, color="0.3", lw=0.8, label="measured")
+            ax.plot(e.t, base.signals[c] + bias, color="C0", lw=1, label="base")
+            if ext is not None and ext.signals:
+                b2 = float(np.mean(y - ext.signals[c])) if g != "drives" else 0.0
+                ax.plot(e.t, ext.signals[c] + b2, color="C3", lw=1, ls="--", label="extended")
+            ax.set_ylabel(c, fontsize=7)
+            ax.tick_params(labelsize=7)
+        axes[0, 0].legend(fontsize=7)
+        axes[-1, 0].set_xlabel("t [s]")
+        fig.suptitle(f"Replay of held-out experiment {eid}", fontsize=10)
+        fig.tight_layout()
+        save(fig, f"replay_{eid}.png")
+    return written
+
+
+def write_outputs(res: IdentifyResult, json_path=None, report_path=None, plots_dir=None
+                  ) -> None:  # fmt: skip
+    """Write report.json, report.md and the figures (each file atomically)."""
+    if plots_dir is not None:
+        write_plots(res, plots_dir)
+    if json_path is not None:
+        _atomic_write(json_path, (json.dumps(res.report, indent=2, allow_nan=False) + "\n")
+                      .encode())  # fmt: skip
+    if report_path is not None:
+        _atomic_write(report_path, markdown_report(res).encode())
+
+
+# ==================================================================== CLI
+def add_identify_parser(subparsers) -> argparse.ArgumentParser:
+    """Add the ``identify`` subcommand to argparse subparsers."""
+    p = subparsers.add_parser(
+        "identify", help="diagnose a measurement campaign: what the model misses, and why"
+    )
+    p.add_argument("campaign", metavar="CAMPAIGN_DIR", help="campaign directory")
+    p.add_argument("--json", default=None, metavar="PATH", help="write report.json here")
+    p.add_argument("--report", default=None, metavar="PATH", help="write the Markdown note")
+    p.add_argument("--plots", default=None, metavar="DIR", help="write the figures here")
+    p.add_argument("--extensions", default=None, metavar="LIST",
+                   help="comma-separated extensions to try (default: all available: "
+                   + ", ".join(available_extensions()) + ")")  # fmt: skip
+    p.set_defaults(func=identify_main)
+    return p
+
+
+def identify_main(args: argparse.Namespace) -> int:
+    """Handler of ``crane-env identify``: diagnose, write outputs, print the verdict."""
+    ext = None
+    if args.extensions:
+        ext = [e.strip() for e in args.extensions.split(",") if e.strip()]
+        for e in ext:
+            if e not in REGISTRY:
+                raise ValueError(f"--extensions: unknown {e!r}; known: {sorted(REGISTRY)}")
+            if not REGISTRY[e].available:
+                raise ValueError(
+                    f"--extensions: {e!r} is not yet available (needs extra "
+                    "degrees of freedom in the derivation; see issue 6)"
+                )
+    res = identify(args.campaign, ext)
+    write_outputs(res, args.json, args.report, args.plots)
+    names = ", ".join(f["effect"] for f in res.report["findings"]) or "-"
+    print(f"verdict: {res.report['verdict']}; findings: {names} ({res.seconds:.1f} s)")
+    return 0
+
+
+# ============================================================== benchmark
+def bench_identify(n_experiments: int = 24, seed: int = 0) -> dict:
+    """Seconds to write and to diagnose an ``n_experiments`` virtual campaign.
+
+    Hidden effects: structural damping 0.02 and pendulum damping 0.03.
+    """
+    from crane_env.extensions import model_factory
+    from crane_env.virtual import make_campaign
+
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        make_campaign(Path(tmp) / "c", seed=seed, n_experiments=n_experiments,
+                      excitations=("emergency_stop", "free_decay", "maneuver", "lift_off"),
+                      model_factory=model_factory({"structural_damping": {"zeta_s": 0.02},
+                                                   "pendulum_damping": {"zeta_p": 0.03}}),
+                      slewing_speed=0.04)  # fmt: skip
+        t1 = time.perf_counter()
+        res = identify(Path(tmp) / "c")
+        t2 = time.perf_counter()
+    return {"n_experiments": n_experiments, "campaign_seconds": t1 - t0,
+            "identify_seconds": t2 - t1, "verdict": res.report["verdict"],
+            "findings": [f["effect"] for f in res.report["findings"]]}  # fmt: skip
+
+
+__all__ = [
+    "identify", "IdentifyResult", "IdentificationError", "Diagnosis", "ModalTerm",
+    "ReplayResult", "markdown_report", "write_plots", "write_outputs", "add_identify_parser",
+    "identify_main", "bench_identify", "split_ids", "FREQ_FLOOR", "REPLAY_FLOOR", "MATCH_GATE",
+    "SIGNIFICANCE", "CampaignError",
+]  # fmt: skip

@@ -1,0 +1,197 @@
+"""Diagnosis (issue 6): hidden effects are found from the campaign files alone."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shutil
+
+import numpy as np
+import pytest
+
+from crane_env.campaign import CampaignError
+from crane_env.extensions import (
+    NOT_AVAILABLE,
+    REGISTRY,
+    ExtendedCraneModel,
+    available_extensions,
+    build_model,
+    get_extension,
+    lag_filter,
+    model_factory,
+    projected_damping_ratios,
+)
+from crane_env.identify import IdentificationError, add_identify_parser, identify
+from crane_env.parameters import OperatingPoint
+from crane_env.virtual import make_campaign
+
+#: magnitude range of each hidden effect's main parameter (drawn from the seed)
+RANGES = {"structural_damping": (0.01, 0.03), "pendulum_damping": (0.015, 0.04),
+          "drive_lag": (0.2, 0.6)}  # fmt: skip
+
+
+def hidden_campaign(path, seed: int, names: tuple[str, ...]):
+    """Small virtual campaign with ``names`` hidden; magnitudes and grid from ``seed``."""
+    rng = np.random.default_rng(seed)
+    effects = {}
+    for n in names:
+        lo, hi = RANGES[n]
+        effects[n] = {get_extension(n).main_parameter: float(rng.uniform(lo, hi))}
+    grid = {
+        "payload": tuple(sorted(rng.choice([300.0, 600.0, 1000.0], 2, replace=False))),
+        "trolley": tuple(sorted(rng.choice([15.0, 20.0, 25.0, 30.0, 35.0], 3, replace=False))),
+        "rope": tuple(sorted(rng.choice([8.0, 10.0, 12.0], 2, replace=False))),
+    }
+    vc = make_campaign(path, seed=seed, grid=grid, n_experiments=6, duration=20.0,
+                       excitations=("emergency_stop", "free_decay", "maneuver"),
+                       model_factory=model_factory(effects) if effects else None,
+                       slewing_speed=0.04)  # fmt: skip
+    return vc, effects
+
+
+def _check_found(report: dict, effects: dict) -> None:
+    found = {f["effect"]: f for f in report["findings"]}
+    assert report["verdict"] == "explained", report["base"]["held_out"]
+    assert set(found) == set(effects), [c for c in report["base"]["candidates"]]
+    for name, vals in effects.items():
+        f = found[name]
+        for p, true in vals.items():
+            est = f["parameters"][p]["value"]
+            assert est == pytest.approx(true, rel=0.2), (name, p, est, true)
+            lo, hi = f["parameters"][p]["ci95"]
+            assert lo <= est <= hi
+        assert f["held_out"]["relative_gain"] > 0
+        assert f["held_out"]["after"] < f["held_out"]["before"]
+        assert f["evidence"]
+
+
+# ================================================================= registry
+def test_registry_names_and_unavailable(params):
+    assert set(REGISTRY) == {"structural_damping", "pendulum_damping", "rope_elasticity",
+                             "slewing_compliance", "jib_radial_bending", "drive_lag"}  # fmt: skip
+    assert available_extensions() == ["structural_damping", "pendulum_damping", "drive_lag"]
+    op = OperatingPoint(600.0, 150.0, 2.0)
+    for name in ("rope_elasticity", "slewing_compliance", "jib_radial_bending"):
+        with pytest.raises(NotImplementedError, match="extra degrees of freedom"):
+            get_extension(name).build(params, op)
+        with pytest.raises(NotImplementedError, match=NOT_AVAILABLE):
+            model_factory({name: {}})
+        with pytest.raises(NotImplementedError):
+            identify("unused", extensions=[name])
+    with pytest.raises(KeyError, match="unknown extension"):
+        get_extension("wind")
+    with pytest.raises(ValueError, match="outside its bounds"):
+        build_model(params, op, {"structural_damping": {"zeta_s": 1.5}})
+    with pytest.raises(ValueError, match="unknown parameter"):
+        build_model(params, op, {"drive_lag": {"t": 0.1}})
+    assert type(build_model(params, op, None)).__name__ == "CraneModel"
+
+
+def test_lag_filter_is_exact():
+    """Step command: the step means integrate to the continuous lag's speed exactly."""
+    tau, dt, u = 0.3, 0.01, 0.5
+    a, a_end = lag_filter(np.full((200, 3), u), tau, dt)
+    t = dt * np.arange(1, 201)
+    v_exact = u * (t - tau * (1.0 - np.exp(-t / tau)))
+    assert np.allclose(np.cumsum(a[:, 0]) * dt, v_exact, rtol=0, atol=1e-12)
+    assert a_end[0] == pytest.approx(u * (1.0 - math.exp(-2.0 / tau)), rel=1e-12)
+    assert np.array_equal(lag_filter(np.ones((5, 3)), 0.0, dt)[0], np.ones((5, 3)))
+
+
+def test_extended_model_damping_and_lag(params):
+    op = OperatingPoint(600.0, 150.0, 2.0)
+    m = build_model(params, op, {"structural_damping": {"zeta_s": 0.02},
+                                 "pendulum_damping": {"zeta_p": 0.01}})  # fmt: skip
+    assert isinstance(m, ExtendedCraneModel)
+    from crane_env.modal import modal_analysis
+
+    res = modal_analysis(m, 25.0, 12.0, check=False)
+    z = projected_damping_ratios(res, m.damping_at(25.0, 12.0))
+    want = [0.01 if "pendulum" in k else 0.02 for k in res.kinds]
+    assert np.allclose(z, want, atol=1e-9)
+    # the lag delays the drive: simulate and step agree, and the speed lags the command
+    lag = build_model(params, op, {"drive_lag": {"tau": 0.5}})
+    x0 = lag.rest_state(0.0, 25.0, 12.0)
+    table = np.zeros((20, 3))
+    table[:10, 1] = 0.3
+    tr = lag.simulate(x0, table, 2.0, 0.1)
+    x = x0.copy()
+    lag.reset_drive_lag()
+    for row in table:
+        x, _ = lag.step(x, row, 0.1)
+    assert np.allclose(x, tr.x[-1], atol=1e-10)
+    v_nolag = 0.3 * 1.0
+    assert 0.0 < tr.x[100, 24] < v_nolag * 0.7  # after 1 s the lagged speed is behind
+    assert tr.x[-1, 24] == pytest.approx(v_nolag, rel=0.2)
+
+
+# =============================================================== diagnosis
+@pytest.mark.parametrize("name,seed", [("structural_damping", 11), ("pendulum_damping", 12),
+                                       ("drive_lag", 13)])  # fmt: skip
+def test_hidden_effect_is_named(tmp_path, name, seed):
+    vc, effects = hidden_campaign(tmp_path / "c", seed, (name,))
+    res = identify(vc.path)  # from the files alone
+    _check_found(res.report, effects)
+
+
+def test_two_hidden_effects_are_both_named(tmp_path):
+    vc, effects = hidden_campaign(tmp_path / "c", 21, ("structural_damping", "pendulum_damping"))
+    _check_found(identify(vc.path).report, effects)
+
+
+def test_no_hidden_effect_gives_none_via_cli(tmp_path):
+    vc, _ = hidden_campaign(tmp_path / "c", 31, ())
+    ap = argparse.ArgumentParser()
+    add_identify_parser(ap.add_subparsers(dest="command"))
+    out = tmp_path / "out"
+    args = ap.parse_args(
+        [
+            "identify",
+            str(vc.path),
+            "--json",
+            str(out / "report.json"),
+            "--report",
+            str(out / "report.md"),
+            "--plots",
+            str(out / "plots"),
+        ]
+    )
+    assert args.func(args) == 0
+
+    def no_nan(token):
+        raise AssertionError(f"non-finite number {token} in report.json")
+
+    rep = json.loads((out / "report.json").read_text(), parse_constant=no_nan)
+    assert set(rep) == {"verdict", "findings", "base"}
+    assert rep["verdict"] == "none" and rep["findings"] == []
+    base = rep["base"]
+    assert base["held_out"]["chi2"] <= base["held_out"]["chi2_limit"]
+    assert set(base["split"]["calibration"]).isdisjoint(base["split"]["held_out"])
+    assert {c["effect"] for c in base["candidates"]} == set(available_extensions())
+    md = (out / "report.md").read_text()
+    for s in ("Verdict: none", "## Base model", "## Candidate causes", "## Findings"):
+        assert s in md
+    pngs = {p.name for p in (out / "plots").iterdir()}
+    assert {"frequency_errors.png", "damping.png", "figure4_trolley.png"} <= pngs
+    assert any(p.startswith("replay_") for p in pngs)
+    assert not [p for p in (out / "plots").iterdir() if p.name.startswith(".")]  # atomic
+
+
+# =============================================================== malformed
+def test_malformed_campaigns(tmp_path):
+    vc = make_campaign(tmp_path / "c", seed=5, grid={"payload": (600.0,), "trolley": (20.0,),
+                       "rope": (10.0,)}, excitations=("free_decay",), duration=10.0)  # fmt: skip
+    with pytest.raises(IdentificationError, match="at least 2"):
+        identify(vc.path)
+    with pytest.raises(FileNotFoundError):
+        identify(tmp_path / "nothing")
+    bad = tmp_path / "bad"
+    shutil.copytree(vc.path, bad)
+    e = vc.campaign.experiments[0]
+    csv = bad / e.file
+    lines = csv.read_text().splitlines()
+    lines[5] = lines[5].replace(",", ",x", 1)
+    csv.write_text("\n".join(lines) + "\n")
+    with pytest.raises(CampaignError, match=rf"experiment '{e.id}', row 6"):
+        identify(bad)
