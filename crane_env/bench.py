@@ -194,11 +194,14 @@ def main(quick: bool = False, as_json: bool = True) -> int:
     return 0
 
 
-def run_env(n_steps: int = 2000, n_vec: int = 64, vec_steps: int = 60) -> dict:
+def run_env(n_steps: int = 1000, n_vec: int = 64, vec_steps: int = 60) -> dict:
     """Env steps per second: single env, vector env, the bare physics, and Pendulum-v1.
 
-    All in one run on the same machine; ``overhead_fraction`` is the env's own
-    cost (observation, reward, bookkeeping, wrappers) relative to the physics.
+    All in one run on the same machine. ``overhead_fraction`` is the env's own
+    per-step cost (observation, reward, bookkeeping, wrappers) relative to the
+    physics over the same simulated time, within one episode; ``reset_ms`` is
+    the cost of a reset (drawing the episode, building its model and modal
+    basis), reported separately and also amortised over a full episode.
     """
     import gymnasium as gym
 
@@ -212,10 +215,14 @@ def run_env(n_steps: int = 2000, n_vec: int = 64, vec_steps: int = 60) -> dict:
 
     def env_loop():
         env.reset(seed=0)
+        t0 = time.perf_counter()
         for _ in range(n_steps):
-            _, _, term, trunc, _ = env.step(a)
-            if term or trunc:
-                env.reset()
+            env.step(a)  # n_steps < max_episode_steps: no reset inside the timed loop
+        return time.perf_counter() - t0
+
+    def reset_loop():
+        for i in range(10):
+            env.reset(seed=i)
 
     core = env.unwrapped.core
     model = env.unwrapped.episode.model
@@ -228,8 +235,9 @@ def run_env(n_steps: int = 2000, n_vec: int = 64, vec_steps: int = 60) -> dict:
         for _ in range(n_steps):
             model.advance(x, cmd, per)
 
-    t_env = _best(env_loop, 3)
+    t_env = min(env_loop() for _ in range(3))
     t_phys = _best(physics_loop, 3)
+    t_reset = _best(reset_loop, 2) / 10
     venv = gym.make_vec(
         "crane_env/CraneTransport-v0", num_envs=n_vec, vectorization_mode="vector_entry_point"
     )
@@ -257,6 +265,8 @@ def run_env(n_steps: int = 2000, n_vec: int = 64, vec_steps: int = 60) -> dict:
         "vector_n": n_vec,
         "physics_steps_per_s": n_steps / t_phys,
         "overhead_fraction": (t_env - t_phys) / t_phys,
+        "reset_ms": t_reset * 1e3,
+        "reset_amortised_fraction": t_reset / (1200 * t_phys / n_steps),
         "pendulum_v1_steps_per_s": n_steps / t_pend,
         "control_period_s": core.control_period,
     }

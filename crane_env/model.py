@@ -14,6 +14,7 @@ Python interface. It knows nothing of Gymnasium.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -54,25 +55,36 @@ def jib_integrals(params: CraneParameters) -> dict[str, float]:
     ``I_kl = int_0^l_j mu(x) f_k(x) f_l(x) dx`` with ``f = [1, x, Psi_1, Psi_2]``
     and ``mu`` of eq. (47); ``kv_ik = E I_zz,j int Psi_i'' Psi_k'' dx``.
     """
-    p1, p2 = psi_polynomials(params)
-    mu = Polynomial([params.mu0, params.mu1])
+    out = dict(_shape_integrals(params.mu0, params.mu1, params.l_j, params.psi1, params.psi2))
+    ei = params.e_j * params.i_zz_j
+    for k in ("kv11", "kv12", "kv22"):
+        out[k] *= ei
+    return out
+
+
+@functools.lru_cache(maxsize=64)
+def _shape_integrals(mu0, mu1, lj, psi1, psi2) -> tuple[tuple[str, float], ...]:
+    """The integrals of :func:`jib_integrals` for E I = 1 (cached for stiffness scaling)."""
+    c1 = np.zeros(6)
+    c1[[5, 4, 3, 2]] = psi1
+    c2 = np.zeros(7)
+    c2[[6, 5, 4, 3, 2]] = psi2
+    p1 = Polynomial(c1 * lj ** -np.arange(6.0))
+    p2 = Polynomial(c2 * lj ** -np.arange(7.0))
+    mu = Polynomial([mu0, mu1])
     f = [Polynomial([1.0]), Polynomial([0.0, 1.0]), p1, p2]
-    lj = params.l_j
 
     def integral(poly: Polynomial) -> float:
         anti = poly.integ()
         return float(anti(lj) - anti(0.0))
 
-    out = {}
+    out = []
     for a in range(4):
         for b in range(a, 4):
-            out[f"I{a}{b}"] = integral(mu * f[a] * f[b])
-    ei = params.e_j * params.i_zz_j
+            out.append((f"I{a}{b}", integral(mu * f[a] * f[b])))
     d1, d2 = p1.deriv(2), p2.deriv(2)
-    out["kv11"] = ei * integral(d1 * d1)
-    out["kv12"] = ei * integral(d1 * d2)
-    out["kv22"] = ei * integral(d2 * d2)
-    return out
+    out += [("kv11", integral(d1 * d1)), ("kv12", integral(d1 * d2)), ("kv22", integral(d2 * d2))]
+    return tuple(out)
 
 
 def pack_parameters(params: CraneParameters, op: OperatingPoint) -> np.ndarray:

@@ -335,20 +335,14 @@ class TaskCore:
 
     def command(self, action: np.ndarray) -> np.ndarray:
         """Drive accelerations [rad/s^2, m/s^2, m/s^2] for a normalised action in [-1, 1]."""
-        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        a = np.asarray(action, dtype=np.float64)
         if a.shape != (3,):
-            raise ValueError(f"action must have 3 entries, got shape {np.shape(action)}")
-        a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
-        if not (math.isfinite(a0) and math.isfinite(a1) and math.isfinite(a2)):
+            a = a.reshape(-1)
+            if a.shape != (3,):
+                raise ValueError(f"action must have 3 entries, got shape {np.shape(action)}")
+        if not np.isfinite(a).all():
             raise ValueError(f"action must be finite, got {a}")
-        m = self.a_max
-        return np.array(
-            [
-                min(max(a0, -1.0), 1.0) * m[0],
-                min(max(a1, -1.0), 1.0) * m[1],
-                min(max(a2, -1.0), 1.0) * m[2],
-            ]
-        )
+        return np.minimum(np.maximum(a, -1.0), 1.0) * self.a_max
 
     def observe(
         self, ep: Episode, pts: np.ndarray, sens: np.ndarray, rng: np.random.Generator
@@ -423,7 +417,7 @@ class TaskCore:
         horiz = math.sqrt(dx * dx + dy * dy)  # [m]
         dist = math.sqrt(dx * dx + dy * dy + dz * dz)  # [m]
         sway = self.sway_amplitude(ep, e_pend)
-        a0, a1, a2 = (min(max(float(v), -1.0), 1.0) for v in action)
+        a0, a1, a2 = (min(max(float(v), -1.0), 1.0) for v in action)  # normalised, clipped
         l0, l1, l2 = ep.last_action
         effort = (a0 * a0 + a1 * a1 + a2 * a2) / 3.0
         rate = ((a0 - l0) ** 2 + (a1 - l1) ** 2 + (a2 - l2) ** 2) / 3.0

@@ -93,13 +93,14 @@ class CraneEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         self._renderer = None
 
     # ----------------------------------------------------------------- helpers
+    def _observe_kernels(self) -> None:
+        """Points and IMU signals of the current state into ``_pts``/``_sens`` (one call)."""
+        self._X1[0] = self.episode.x
+        _k.observe_batch(self._variant, self._X1, self._P1, self._S1, self._pts, self._sens)
+
     def _observe(self) -> np.ndarray:
-        ep = self.episode
-        m = ep.model
-        _k.observe_batch(
-            m._variant, ep.x[None, :], m.p[None, :], self.core.imu[None, :], self._pts, self._sens
-        )
-        return self.core.observe(ep, self._pts[0], self._sens[0], self.np_random)
+        self._observe_kernels()
+        return self.core.observe(self.episode, self._pts[0], self._sens[0], self.np_random)
 
     def _reset_info(self) -> dict[str, Any]:
         ep = self.episode
@@ -115,7 +116,12 @@ class CraneEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         """Start an episode; ``options`` fixes or redraws randomised values (see randomization)."""
         super().reset(seed=seed)
         self.episode = self.core.new_episode(self.np_random, options)
-        self._n_steps = _n_steps(self.core.control_period, self.episode.model.dt)
+        m = self.episode.model
+        self._n_steps = _n_steps(self.core.control_period, m.dt)
+        self._variant = m._variant
+        self._X1 = np.empty((1, 26))
+        self._P1 = m.p[None, :]
+        self._S1 = self.core.imu[None, :]
         obs = self._observe()
         if self.render_mode == "human":
             self.render()
@@ -127,22 +133,13 @@ class CraneEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             raise RuntimeError("call reset() before step()")
         ep = self.episode
         a_cmd = self.core.command(action)
-        a_norm = np.asarray(action, dtype=np.float64).reshape(3)
         x_new = ep.x.copy()
         status, n_sat, applied = ep.model.advance(x_new, a_cmd, self._n_steps)
         if status == _k.OK:  # on a blow-up keep the last finite state for the observation
             ep.x = x_new
-            m = ep.model
-            _k.observe_batch(
-                m._variant,
-                ep.x[None, :],
-                m.p[None, :],
-                self.core.imu[None, :],
-                self._pts,
-                self._sens,
-            )
+            self._observe_kernels()
         reward, terminated, info = self.core.evaluate(
-            ep, a_norm, self._pts[0], status, n_sat, applied
+            ep, action, self._pts[0], status, n_sat, applied
         )
         obs = self.core.observe(ep, self._pts[0], self._sens[0], self.np_random)
         if self.render_mode == "human":
