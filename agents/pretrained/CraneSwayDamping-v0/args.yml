@@ -1,0 +1,16 @@
+algo: ppo
+device: cpu
+env: crane_env/CraneSwayDamping-v0
+env_kwargs: null
+eval_episodes: null
+eval_freq: null
+final_eval_episodes: 10
+hyperparams: None
+log_folder: logs
+n_envs: null
+n_timesteps: 500000
+no_final_eval: true
+no_progress: true
+resume: false
+save_freq: null
+seed: 0

@@ -1,0 +1,21 @@
+n_timesteps: 1000000
+n_envs: 8
+normalize: true
+env_kwargs: {}
+eval_freq: 40000
+eval_episodes: 8
+save_freq: 40000
+policy: MlpPolicy
+n_steps: 256
+batch_size: 256
+n_epochs: 10
+gamma: 0.99
+gae_lambda: 0.95
+learning_rate: 0.0003
+clip_range: 0.2
+ent_coef: 0.0
+policy_kwargs:
+  net_arch:
+  - 128
+  - 128
+  log_std_init: -1.0
