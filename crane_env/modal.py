@@ -159,26 +159,7 @@ def rest_state(
     Same equations as :meth:`CraneModel.rest_state` (gamma = 0); ``q_guess``
     (10) starts the iteration, e.g. from the neighbouring point of a sweep.
     """
-    x = model.state(0.0, x_tr, l)
-    if q_guess is not None:
-        x[:N_M] = q_guess
-    frozen = model.op.payload_mass == 0.0
-    if frozen:
-        x[8:N_M] = 0.0
-    for _ in range(50):
-        f, K = model.static_terms(x)
-        Kmm = K[:, :N_M]
-        if frozen:
-            Kmm = Kmm.copy()
-            Kmm[8:, :] = 0.0
-            Kmm[:, 8:] = 0.0
-            Kmm[8, 8] = Kmm[9, 9] = 1.0
-            f[8:] = 0.0
-        dq = np.linalg.solve(Kmm, -f)
-        x[:N_M] += dq
-        if np.max(np.abs(dq)) < tol:
-            return x
-    raise SimulationError("rest position (38): Newton iteration did not converge")
+    return model.rest_state(0.0, x_tr, l, tol=tol, q_guess=q_guess)
 
 
 def generalized_eigh(K: np.ndarray, M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -247,10 +247,23 @@ class CraneModel:
         return f, K
 
     def rest_state(
-        self, gamma: float = 0.0, x_tr: float = 30.0, l: float = 20.0, tol: float = 1e-13
+        self,
+        gamma: float = 0.0,
+        x_tr: float = 30.0,
+        l: float = 20.0,
+        tol: float = 1e-13,
+        q_guess: np.ndarray | None = None,
     ) -> np.ndarray:
-        """Static equilibrium (position of rest) of eq. (38) by Newton's method."""
+        """Static equilibrium (position of rest) of eq. (38) by Newton's method.
+
+        ``q_guess`` (10) warm-starts the iteration (e.g. from a neighbouring
+        operating point of a sweep).
+        """
         x = self.state(gamma, x_tr, l)
+        if q_guess is not None:
+            x[:N_M] = q_guess
+            if self.op.payload_mass == 0.0:
+                x[8:N_M] = 0.0
         for _ in range(50):
             f, K = self.static_terms(x)
             Kmm = K[:, :N_M].copy()
