@@ -149,6 +149,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.dt is not None:
         kwargs["dt"] = args.dt
     model = load_model(args, **kwargs)
+    if args.dt is None and args.stiffness_scale != 1.0:
+        # a stiffer structure has higher frequencies: shrink the step to stay stable
+        safe = model.stable_step(x_tr=args.trolley, l=args.rope)
+        if safe < model.dt:
+            n = math.ceil(args.interval / safe - 1e-9)
+            model = load_model(args, kinematics=args.kinematics, dt=args.interval / n)
     sc = scenarios.build(
         args.scenario,
         model,
@@ -212,12 +218,24 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("simulate", help="simulate a scenario and write a CSV of the state")
     add_crane_options(p)
-    p.add_argument("--scenario", choices=SCENARIOS, default="slew90")
+    p.add_argument("--scenario", choices=SCENARIOS, default="slew90", help="what to simulate")
     p.add_argument("--duration", type=float, default=60.0, metavar="S", help="simulated time [s]")
     p.add_argument("--interval", type=float, default=0.1, metavar="S", help="control interval [s]")
-    p.add_argument("--dt", type=float, default=None, metavar="S", help="integrator step [s]")
+    p.add_argument(
+        "--dt",
+        type=float,
+        default=None,
+        metavar="S",
+        help="integrator step [s] (default 0.01; smaller automatically with --stiffness-scale > 1)",
+    )
     p.add_argument("--kinematics", choices=("paper", "consistent"), default="paper")
-    p.add_argument("--target-trolley", type=float, default=None, metavar="M")
+    p.add_argument(
+        "--target-trolley",
+        type=float,
+        default=None,
+        metavar="M",
+        help="trolley target of the 'trolley' scenario [m]",
+    )
     p.add_argument("--hoist-by", type=float, default=-10.0, metavar="M", help="rope change [m]")
     p.add_argument("--sway", type=float, default=0.05, metavar="RAD", help="free_decay angle")
     p.add_argument("--record-every", type=float, default=0.05, metavar="S", help="CSV row spacing")

@@ -278,6 +278,16 @@ class CraneModel:
                 return x
         raise SimulationError("rest position (38): Newton iteration did not converge")
 
+    def stable_step(self, x_tr: float = 30.0, l: float = 20.0, omega_dt: float = 1.2) -> float:
+        """Largest step [s] with ``omega_max dt <= omega_dt`` for the stiffest linear mode.
+
+        The default ``omega_dt = 1.2`` is what the default step gives on the
+        reference crane (README, "Integrator"): well inside the stability region
+        of DOP853 and accurate (energy drift 6e-5 in 60 s with every mode excited).
+        """
+        w = self.linearise(self.rest_state(x_tr=x_tr, l=l)).frequencies()
+        return float(omega_dt / np.max(w))
+
     # ---------------------------------------------------------------- dynamics
     def mass_matrix(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """M(q) (10 x 10), B_u(q) (10 x 3), k(q, q_dot) (10) of eq. (37)."""

@@ -118,3 +118,13 @@ def test_bench_reports_documented_keys():
     assert [b["n"] for b in res["batch"]] == [16, 256]
     assert res["baseline"]["payload_error_m"] <= max(res["payload_error_m"], 1e-6)
     json.dumps(res, allow_nan=False)
+
+
+def test_stable_step_and_stiffened_simulation(model, tmp_path, capsys):
+    """stable_step() matches the default step on the reference crane; stiffer cranes get less."""
+    assert model.stable_step() == pytest.approx(model.dt, rel=0.1)
+    out = tmp_path / "stiff.csv"
+    rc = cli.main(["simulate", "--scenario", "free_decay", "--stiffness-scale", "100",
+                   "--duration", "1", "--out", str(out), "--json"])  # fmt: skip
+    assert rc == 0
+    assert json.loads(capsys.readouterr().out)["status"] == "ok"
