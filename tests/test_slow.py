@@ -14,11 +14,13 @@ pytestmark = pytest.mark.slow
 
 @pytest.mark.parametrize("kinematics", ["paper", "consistent"])
 def test_energy_conserved_over_ten_minutes(params, kinematics):
-    """600 s of free motion, every mode excited with 200 J: drift stays below 1e-3.
+    """600 s of free motion, every mode excited with 200 J: the energy error grows linearly.
 
-    DOP853's error per step is O(dt^9); its energy error grows linearly in
-    time, so ten times the default test's span must still be well inside 1e-3
-    (60 s gave 6e-5).
+    A fixed-step Runge-Kutta method has a secular (linear in time) energy
+    error, O(dt^8) per unit time for DOP853; the default suite's bound of 1e-3
+    over 60 s thus extends to 1e-2 over 600 s. Linear growth is checked too:
+    after 600 s the drift is at most 15 times the drift after 60 s (an
+    instability would grow exponentially).
     """
     model = CraneModel(params, OperatingPoint(900.0, 150.0, 2.0), kinematics=kinematics)
     x0 = model.rest_state(x_tr=25.0, l=12.0)
@@ -26,8 +28,10 @@ def test_energy_conserved_over_ten_minutes(params, kinematics):
     x = excite_modes(model, x0, energy_per_mode=200.0, seed=3)
     tr = model.simulate(x, np.zeros((6000, 3)), 600.0, interval=0.1)
     assert tr.status == "ok"
-    E = np.array([sum(model.energy(xx)) for xx in tr.x[::100]])
-    assert np.max(np.abs(E - E[0])) / (E[0] - e_rest) < 1e-3
+    E = np.array([sum(model.energy(xx)) for xx in tr.x[::100]])  # every second
+    drift = np.abs(E - E[0]) / (E[0] - e_rest)
+    assert drift.max() < 1e-2
+    assert drift[600] < 15 * max(drift[60], 1e-12)
 
 
 def test_identify_24_experiments_names_both_hidden_effects():
