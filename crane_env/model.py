@@ -166,6 +166,28 @@ class Trajectory:
         return self.x[:, STATE_NAMES.index(name)]
 
 
+@dataclass(frozen=True)
+class LinearModel:
+    """Linearisation (39) about a position of rest: M q_ddot + K q = B q_ddot_a.
+
+    The one linearisation shared by the modal analysis, the LQR baseline and
+    the identification tools. ``q`` are deviations of q_m from ``x0``.
+    """
+
+    x0: np.ndarray  # (26,) position of rest, eq. (38)
+    M: np.ndarray  # (10, 10) M(q0) [kg, kg m, kg m^2]
+    K: np.ndarray  # (10, 10) dk/dq_m at rest
+    K_a: np.ndarray  # (10, 3) dk/dq_a at rest (static coupling to trolley and rope)
+    B: np.ndarray  # (10, 3) B_u(q0)
+
+    def frequencies(self) -> np.ndarray:
+        """Natural frequencies [rad/s] of eq. (55), ascending."""
+        import scipy.linalg
+
+        w2 = scipy.linalg.eigh(self.K, self.M, eigvals_only=True)
+        return np.sqrt(np.clip(w2, 0.0, None))
+
+
 class CraneModel:
     """Flexible multibody model of a self-erecting tower crane (paper Section 2).
 
@@ -287,6 +309,24 @@ class CraneModel:
         """
         w = self.linearise(self.rest_state(x_tr=x_tr, l=l)).frequencies()
         return float(omega_dt / np.max(w))
+
+    def linearise(self, x0: np.ndarray) -> LinearModel:
+        """Linearise eq. (37) about the position of rest ``x0`` (eq. 39)."""
+        x0 = np.array(x0, dtype=float)
+        x0[N_Q:] = 0.0
+        _, K = self.static_terms(x0)
+        M, B, _ = self.mass_matrix(x0)
+        Kmm = K[:, :N_M].copy()
+        Ka = K[:, N_M:].copy()
+        if self.op.payload_mass == 0.0:
+            for i in (8, 9):
+                M[i, :] = M[:, i] = 0.0
+                Kmm[i, :] = Kmm[:, i] = 0.0
+                M[i, i] = 1.0
+                Kmm[i, i] = 1.0
+                B[i, :] = 0.0
+                Ka[i, :] = 0.0
+        return LinearModel(x0=x0, M=M, K=0.5 * (Kmm + Kmm.T), K_a=Ka, B=B)
 
     # ---------------------------------------------------------------- dynamics
     def mass_matrix(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -530,50 +570,6 @@ __all__ = [
     "N_X",
     "N_P",
 ]
-
-
-@dataclass(frozen=True)
-class LinearModel:
-    """Linearisation (39) about a position of rest: M q_ddot + K q = B q_ddot_a.
-
-    The one linearisation shared by the modal analysis, the LQR baseline and
-    the identification tools. ``q`` are deviations of q_m from ``x0``.
-    """
-
-    x0: np.ndarray  # (26,) position of rest, eq. (38)
-    M: np.ndarray  # (10, 10) M(q0) [kg, kg m, kg m^2]
-    K: np.ndarray  # (10, 10) dk/dq_m at rest
-    K_a: np.ndarray  # (10, 3) dk/dq_a at rest (static coupling to trolley and rope)
-    B: np.ndarray  # (10, 3) B_u(q0)
-
-    def frequencies(self) -> np.ndarray:
-        """Natural frequencies [rad/s] of eq. (55), ascending."""
-        import scipy.linalg
-
-        w2 = scipy.linalg.eigh(self.K, self.M, eigvals_only=True)
-        return np.sqrt(np.clip(w2, 0.0, None))
-
-
-def _linearise(self: CraneModel, x0: np.ndarray) -> LinearModel:
-    """Linearise eq. (37) about the position of rest ``x0`` (eq. 39)."""
-    x0 = np.array(x0, dtype=float)
-    x0[N_Q:] = 0.0
-    _, K = self.static_terms(x0)
-    M, B, _ = self.mass_matrix(x0)
-    Kmm = K[:, :N_M].copy()
-    Ka = K[:, N_M:].copy()
-    if self.op.payload_mass == 0.0:
-        for i in (8, 9):
-            M[i, :] = M[:, i] = 0.0
-            Kmm[i, :] = Kmm[:, i] = 0.0
-            M[i, i] = 1.0
-            Kmm[i, i] = 1.0
-            B[i, :] = 0.0
-            Ka[i, :] = 0.0
-    return LinearModel(x0=x0, M=M, K=0.5 * (Kmm + Kmm.T), K_a=Ka, B=B)
-
-
-CraneModel.linearise = _linearise  # type: ignore[attr-defined]
 
 
 class BatchModel:

@@ -44,45 +44,28 @@ class CraneEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         modal_grid: tuple[int, int] = (8, 8),
         structural_damping: float = 0.01,
     ) -> None:
-        EzPickle.__init__(
-            self,
-            render_mode,
-            crane,
-            randomization,
-            control_period,
-            reward_weights,
-            full_state,
-            sensor_noise,
-            imu_positions,
-            position_tolerance,
-            sway_tolerance,
-            hold_time,
-            dt,
-            modal_grid,
-            structural_damping,
-        )
+        task_kwargs = {
+            "randomization": randomization,
+            "control_period": control_period,
+            "reward_weights": reward_weights,
+            "full_state": full_state,
+            "sensor_noise": sensor_noise,
+            "imu_positions": imu_positions,
+            "position_tolerance": position_tolerance,
+            "sway_tolerance": sway_tolerance,
+            "hold_time": hold_time,
+            "dt": dt,
+            "modal_grid": modal_grid,
+            "structural_damping": structural_damping,
+        }
+        EzPickle.__init__(self, render_mode=render_mode, crane=crane, **task_kwargs)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}"
             )
         from crane_env.structure import load_parameters
 
-        self.core = TaskCore(
-            self.task,
-            load_parameters(crane),
-            randomization,
-            control_period,
-            reward_weights,
-            full_state,
-            sensor_noise,
-            imu_positions,
-            position_tolerance,
-            sway_tolerance,
-            hold_time,
-            dt,
-            modal_grid,
-            structural_damping,
-        )
+        self.core = TaskCore(self.task, load_parameters(crane), **task_kwargs)
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": round(1.0 / control_period)}
         self.action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
