@@ -7,7 +7,7 @@ python train.py --resume             # continue an interrupted run
 
 import sys
 
-from agents.train import main
+from agents.train import main  # imports agents first: single-threaded BLAS, see agents/__init__
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -60,13 +60,25 @@ class SB3Policy:
             with open(vn, "rb") as f:
                 norm = pickle.load(f)
             self.obs_rms, self.clip, self.eps = norm.obs_rms, norm.clip_obs, norm.epsilon
-        self.name = name or f"{algo}:{folder.name}"
+        from agents.residual import ResidualController, ResidualSpec
 
-    def reset(self, context: EpisodeContext) -> None:  # noqa: D102 - RL policies ignore it
-        pass
+        spec = ResidualSpec.from_config(_run_config(folder).get("residual"))
+        self.residual = None if spec is None else ResidualController(spec)
+        suffix = "" if spec is None else f"+{spec.base}"
+        self.name = name or f"{algo}{suffix}:{folder.name}"
+
+    def reset(self, context: EpisodeContext) -> None:
+        """Plain RL policies ignore the context; residual ones design their base controller."""
+        if self.residual is not None:
+            self.residual.reset(context)
 
     def act(self, obs: np.ndarray, info: dict) -> np.ndarray:
-        """Deterministic action for the (normalised) observation."""
+        """Deterministic action for the observation (composed with the base controller)."""
+        if self.residual is None:
+            return self._predict(obs)
+        return self.residual.combine(self._predict(self.residual.observe(obs, info)))
+
+    def _predict(self, obs: np.ndarray) -> np.ndarray:
         o = np.asarray(obs, dtype=np.float64)
         if self.obs_rms is not None:
             o = np.clip(
@@ -78,14 +90,19 @@ class SB3Policy:
         return np.asarray(a, dtype=np.float32)
 
 
-def _run_env_kwargs(folder: Path) -> dict:
-    """Env kwargs a run was trained with (``config.yml``), without its randomisation range."""
+def _run_config(folder: Path) -> dict:
+    """A run's ``config.yml`` (empty if it has none)."""
     cfg = folder / "config.yml"
     if not cfg.exists():
         return {}
     import yaml
 
-    kw = dict((yaml.safe_load(cfg.read_text()) or {}).get("env_kwargs") or {})
+    return yaml.safe_load(cfg.read_text()) or {}
+
+
+def _run_env_kwargs(folder: Path) -> dict:
+    """Env kwargs a run was trained with (``config.yml``), without its randomisation range."""
+    kw = dict(_run_config(folder).get("env_kwargs") or {})
     kw.pop("randomization", None)
     return kw
 
@@ -339,7 +356,9 @@ def build_policies(names: list[str], runs: list[str], pretrained: bool, env_id: 
         folder = PRETRAINED / env_id.split("/")[-1]
         if not folder.exists():
             raise FileNotFoundError(f"no pretrained policy for {env_id} in {folder}")
-        pols.append(SB3Policy(folder, name="pretrained-" + _algo_of(folder)))
+        pol = SB3Policy(folder)
+        pol.name = "pretrained-" + pol.name.split(":")[0]
+        pols.append(pol)
     return pols
 
 

@@ -44,28 +44,30 @@ class Policy(Protocol):
         """Normalised action in [-1, 1]^3 for the current observation."""
 
 
-def context_from_env(env) -> EpisodeContext:
-    """The :class:`EpisodeContext` of the episode just started by ``env.reset()``.
+def context_from_episode(core, ep) -> EpisodeContext:
+    """The :class:`EpisodeContext` of episode ``ep`` of a task core (single or vector env).
 
     The design model uses the *data sheet's* stiffnesses, not the episode's
     randomised ones: a controller does not know the true structure.
     """
     from crane_env.model import CraneModel as _Model
 
-    core = env.unwrapped.core
-    ep = env.unwrapped.episode
-    model = _Model(core.params, ep.op)
+    if ep.steps != 0:
+        raise RuntimeError("an episode context must be taken right after the reset")
     p = core.params
     v_max = np.array([p.slewing.max_speed, p.trolley.max_speed, p.hoist.max_speed])
-    if ep.steps != 0:
-        raise RuntimeError("context_from_env must be called right after env.reset()")
-    start = ep.x[10:13].copy()
     return EpisodeContext(
-        model=model,
-        start=start,
+        model=_Model(p, ep.op),
+        start=ep.x[10:13].copy(),
         target=ep.target.copy(),
         control_period=core.control_period,
         a_max=core.a_max.copy(),
         v_max=v_max,
         task=core.task,
     )
+
+
+def context_from_env(env) -> EpisodeContext:
+    """The :class:`EpisodeContext` of the episode just started by ``env.reset()``."""
+    u = env.unwrapped
+    return context_from_episode(u.core, u.episode)

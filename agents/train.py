@@ -105,10 +105,16 @@ def make_env(
     normalize: bool,
     randomization: str = "train",
     training: bool = True,
+    residual: dict | None = None,
 ):
-    """SB3 VecEnv (N cranes in one compiled call), optionally wrapped in VecNormalize."""
+    """SB3 VecEnv (N cranes in one compiled call), optionally wrapped in VecNormalize.
+
+    ``residual``: the run's ``residual:`` block ({base, scale}); the agent then
+    learns a correction of that controller (:mod:`agents.residual`).
+    """
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
+    from agents.residual import ResidualSpec, ResidualVecEnv
     from crane_env.envs.vector import make_sb3_vec_env
 
     kwargs = dict(env_kwargs)
@@ -116,7 +122,11 @@ def make_env(
         kwargs["randomization"] = randomization
     else:
         kwargs.setdefault("randomization", randomization)
-    venv = VecMonitor(make_sb3_vec_env(env_id, n_envs=n_envs, seed=seed, **kwargs))
+    venv = make_sb3_vec_env(env_id, n_envs=n_envs, seed=seed, **kwargs)
+    spec = ResidualSpec.from_config(residual)
+    if spec is not None:
+        venv = ResidualVecEnv(venv, spec)
+    venv = VecMonitor(venv)
     if normalize:
         venv = VecNormalize(
             venv, training=training, norm_obs=True, norm_reward=training, gamma=0.99
@@ -251,6 +261,10 @@ def train(args: argparse.Namespace, argv: list[str]) -> Path:
     hp.pop("eval_episodes", None)
     save_freq = int(args.save_freq or hp.pop("save_freq", 20_000))
     hp.pop("save_freq", None)
+    from agents.residual import ResidualSpec
+
+    spec = ResidualSpec.from_config(hp.pop("residual", None))
+    residual = None if spec is None else spec.to_config()
     config = {
         "n_timesteps": n_timesteps,
         "n_envs": n_envs,
@@ -259,6 +273,7 @@ def train(args: argparse.Namespace, argv: list[str]) -> Path:
         "eval_freq": eval_freq,
         "eval_episodes": eval_episodes,
         "save_freq": save_freq,
+        **({} if residual is None else {"residual": residual}),
         **hp,
     }
     folder.mkdir(parents=True, exist_ok=True)
@@ -276,7 +291,7 @@ def train(args: argparse.Namespace, argv: list[str]) -> Path:
         )
     _atomic_write(folder / "config.yml", _yaml().safe_dump(config, sort_keys=False))
 
-    venv = make_env(args.env, n_envs, args.seed, env_kwargs, normalize)
+    venv = make_env(args.env, n_envs, args.seed, env_kwargs, normalize, residual=residual)
     eval_env = make_env(
         args.env,
         min(n_envs, 4),
@@ -285,6 +300,7 @@ def train(args: argparse.Namespace, argv: list[str]) -> Path:
         normalize,
         randomization="held_out",
         training=False,
+        residual=residual,
     )
     cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[args.algo]
     done = 0

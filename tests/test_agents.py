@@ -66,6 +66,15 @@ def test_training_smoke_run_folder(tmp_path):
     assert (run / "checkpoints" / ptr["folder"] / "model.zip").exists()
     assert (run / "checkpoints" / ptr["folder"] / "vecnormalize.pkl").exists()
     assert (run / "best_vecnormalize.pkl").exists()
+    # the default transport agent is a residual on the LQR; evaluation composes the same loop
+    assert "residual:" in (run / "config.yml").read_text()
+    from agents.evaluate import SB3Policy, evaluate
+
+    pol = SB3Policy(run)
+    assert pol.residual is not None and pol.name.startswith("ppo+LQR")
+    kw = {**pol.env_kwargs, "max_episode_steps": 50}
+    recs, _ = evaluate([pol], "crane_env/CraneTransport-v0", 1, 3, ("train",), env_kwargs=kw)
+    assert recs[0]["episodes"] == 1 and recs[0]["policy"] == pol.name
     again = _train(["-n", "512", "-f", str(tmp_path), *SMALL])
     assert again.returncode == 0, again.stderr
     assert (tmp_path / "ppo" / "CraneTransport-v0_0-2" / "final_model.zip").exists()  # new folder

@@ -297,6 +297,18 @@ class LQRPolicy:
         z[3:6] = o[list(OBS_VEL)] - self.ref_vel[kk]
         z[6:10] = eta
         u = a_ref - d["K"] @ z
-        action = np.clip(u / self._a_max, -1.0, 1.0)
+        action = np.clip(u / self._a_max, -1.0, 1.0).astype(np.float32)  # as the env receives it
+        self._post = (eta, d["Ao"], d["Bo"])
         self.eta = d["Ao"] @ eta + d["Bo"] @ (action * self._a_max)  # time update
-        return action.astype(np.float32)
+        return action
+
+    def applied(self, action: np.ndarray) -> None:
+        """Redo the observer's time update with the action actually applied.
+
+        For a controller that adds to this policy's command (the residual agents
+        of :mod:`agents.residual`): the filter must predict with the drive
+        accelerations the crane received, not with the ones the LQR proposed.
+        """
+        eta, Ao, Bo = self._post
+        a = np.clip(np.asarray(action, float), -1.0, 1.0)
+        self.eta = Ao @ eta + Bo @ (a * self._a_max)

@@ -21,6 +21,12 @@ default:
 
 crane_env/CraneTransport-v0:
   n_timesteps: 400000
+  # residual agent on the gain-scheduled LQR (agents/residual.py): the crane gets
+  # clip(a_LQR + 0.5 a_RL); a zero residual is the LQR itself
+  residual: {base: LQR, scale: 0.5}
+  policy_kwargs:
+    net_arch: [128, 128]
+    log_std_init: -2.0     # exploration std 0.14 x scale 0.5 = 7 % of full-scale action
 
 crane_env/CraneSwayDamping-v0:
   n_timesteps: 300000

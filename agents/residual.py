@@ -1,0 +1,174 @@
+"""Residual agents: an RL policy that corrects a classical controller.
+
+Residual reinforcement learning (Johannink et al., "Residual Reinforcement
+Learning for Robot Control", ICRA 2019; Silver et al., "Residual Policy
+Learning", 2018) starts from a working controller and learns only a
+correction. Here the base controller is one of :mod:`agents.baselines`
+(the gain-scheduled LQR by default) and the crane receives
+
+.. math:: a = \\mathrm{clip}(a_{base} + s\\, a_{RL}, -1, 1),
+
+with ``a_base`` the base controller's normalised drive accelerations, ``a_RL``
+in [-1, 1]^3 the agent's action and ``s`` the residual ``scale``. The agent
+observes the env's observation followed by ``a_base`` (so its observation has
+three more entries than the env's). The base controller's observer is told
+the action actually applied (``applied``), so its pendulum estimate stays
+right whatever the agent adds.
+
+A zero residual reproduces the base controller exactly (tested), so a
+residual agent starts at the baseline's performance and training can only be
+judged by whether it improves on it.
+
+Training uses :class:`ResidualVecEnv` around the SB3 view of the compiled
+vector env (``residual:`` block of ``agents/hyperparams/<algo>.yml``, stored
+in the run's ``config.yml``); evaluation composes the same controller around
+the trained policy (:class:`ResidualController`), so training and evaluation
+run the same closed loop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from agents.policy import EpisodeContext, context_from_episode
+
+#: Base controllers a residual agent can correct (names of :mod:`agents.baselines`).
+RESIDUAL_BASES = ("LQR",)
+
+
+@dataclass(frozen=True)
+class ResidualSpec:
+    """Which controller the agent corrects and how much authority it gets.
+
+    Parameters
+    ----------
+    base
+        Base controller, one of :data:`RESIDUAL_BASES`.
+    scale
+        Residual authority ``s`` as a share of the full-scale action, in (0, 2].
+    """
+
+    base: str = "LQR"
+    scale: float = 0.3
+
+    def __post_init__(self) -> None:
+        if self.base not in RESIDUAL_BASES:
+            raise ValueError(
+                f"residual.base: unknown base controller {self.base!r}; known: "
+                f"{list(RESIDUAL_BASES)}"
+            )
+        if not (isinstance(self.scale, (int, float)) and 0.0 < float(self.scale) <= 2.0):
+            raise ValueError(f"residual.scale must be a number in (0, 2], got {self.scale!r}")
+
+    @classmethod
+    def from_config(cls, spec: Any) -> ResidualSpec | None:
+        """From the ``residual:`` entry of a hyperparameter file or run config (None: off)."""
+        if spec is None or spec is False:
+            return None
+        if not isinstance(spec, dict):
+            raise ValueError(f"residual: expected a mapping {{base, scale}}, got {spec!r}")
+        unknown = set(spec) - {"base", "scale"}
+        if unknown:
+            raise ValueError(f"residual: unknown key(s) {sorted(unknown)}; expected base, scale")
+        return cls(**spec)
+
+    def to_config(self) -> dict[str, Any]:
+        """The mapping stored in ``config.yml``."""
+        return asdict(self)
+
+
+class ResidualController:
+    """The base controller of one episode and the action composition (one crane)."""
+
+    def __init__(self, spec: ResidualSpec) -> None:
+        from agents.baselines import make_baseline
+
+        self.spec = spec
+        self.base = make_baseline(spec.base)
+        if not hasattr(self.base, "applied"):  # pragma: no cover - guarded by RESIDUAL_BASES
+            raise TypeError(f"base controller {spec.base!r} cannot be told the applied action")
+        self.base_action = np.zeros(3, dtype=np.float32)
+
+    def reset(self, context: EpisodeContext) -> None:
+        """Design the base controller for the episode."""
+        self.base.reset(context)
+
+    def observe(self, obs: np.ndarray, info: dict) -> np.ndarray:
+        """The agent's observation: ``obs`` followed by the base command for it."""
+        self.base_action = np.asarray(self.base.act(obs, info), dtype=np.float32)
+        return np.concatenate([np.asarray(obs, dtype=np.float32), self.base_action])
+
+    def combine(self, residual: np.ndarray) -> np.ndarray:
+        """Action to apply for the agent's ``residual``; tells the base controller."""
+        r = np.clip(np.asarray(residual, dtype=np.float64), -1.0, 1.0)
+        a = np.clip(self.base_action + self.spec.scale * r, -1.0, 1.0).astype(np.float32)
+        self.base.applied(a)
+        return a
+
+
+def residual_observation_space(space):
+    """The env's observation box extended by the three base-command entries in [-1, 1]."""
+    from gymnasium import spaces
+
+    low = np.concatenate([space.low, -np.ones(3, np.float32)]).astype(np.float32)
+    high = np.concatenate([space.high, np.ones(3, np.float32)]).astype(np.float32)
+    return spaces.Box(low, high, dtype=np.float32)
+
+
+def ResidualVecEnv(venv, spec: ResidualSpec):  # noqa: N802 - class factory (SB3 is optional)
+    """SB3 ``VecEnv`` wrapper: the agent's actions are residuals on ``spec.base``.
+
+    ``venv`` is the adapter of :func:`crane_env.envs.vector.make_sb3_vec_env`
+    (its ``inner`` vector env gives each row's episode, from which the base
+    controller is designed at every reset, including autoresets).
+    """
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    class _Residual(VecEnvWrapper):
+        def __init__(self) -> None:
+            if not hasattr(venv, "inner"):
+                raise TypeError("ResidualVecEnv needs the adapter of make_sb3_vec_env")
+            super().__init__(venv, observation_space=residual_observation_space(
+                venv.observation_space))  # fmt: skip
+            self.residual_spec = spec
+            self.controllers = [ResidualController(spec) for _ in range(venv.num_envs)]
+            self._applied = np.zeros((venv.num_envs, 3), dtype=np.float32)
+
+        def _context(self, i: int) -> EpisodeContext:
+            inner = self.venv.inner
+            return context_from_episode(inner.core, inner.episodes[i])
+
+        def reset(self):
+            obs = self.venv.reset()
+            out = []
+            for i, c in enumerate(self.controllers):
+                c.reset(self._context(i))
+                out.append(c.observe(obs[i], self.venv.reset_infos[i]))
+            return np.stack(out)
+
+        def step_async(self, actions) -> None:
+            a = np.asarray(actions)
+            for i, c in enumerate(self.controllers):
+                self._applied[i] = c.combine(a[i])
+            self.venv.step_async(self._applied.copy())
+
+        def step_wait(self):
+            obs, rew, done, infos = self.venv.step_wait()
+            out = []
+            for i, c in enumerate(self.controllers):
+                infos[i]["applied_action"] = self._applied[i].copy()
+                if done[i]:
+                    # the terminal observation gets the (last) base command too
+                    infos[i]["terminal_observation"] = c.observe(
+                        infos[i]["terminal_observation"], infos[i]
+                    )
+                    c.reset(self._context(i))
+                    out.append(c.observe(obs[i], self.venv.reset_infos[i]))
+                else:
+                    out.append(c.observe(obs[i], infos[i]))
+            return np.stack(out), rew, done, infos
+
+    return _Residual()

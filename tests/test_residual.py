@@ -1,0 +1,140 @@
+"""Residual agents (agents/residual.py): composition with the LQR, wrapper and policy agree."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import crane_env  # noqa: F401
+from agents.baselines import make_baseline
+from agents.policy import context_from_env
+from agents.residual import ResidualController, ResidualSpec, ResidualVecEnv
+from crane_env.envs.vector import make_sb3_vec_env
+
+ENV = "crane_env/CraneTransport-v0"
+
+
+def _lqr_actions(seed: int, n: int, residual=None, spec=None) -> np.ndarray:
+    """Applied actions of the LQR (optionally with a residual policy) on one single env."""
+    env = gym.make(ENV)
+    obs, info = env.reset(seed=seed)
+    if spec is None:
+        pol = make_baseline("LQR")
+        pol.reset(context_from_env(env))
+    else:
+        ctl = ResidualController(spec)
+        ctl.reset(context_from_env(env))
+    out = []
+    for k in range(n):
+        if spec is None:
+            a = pol.act(obs, info)
+        else:
+            ctl.observe(obs, info)
+            a = ctl.combine(residual(k))
+        out.append(a)
+        obs, _, term, trunc, info = env.step(a)
+        if term or trunc:
+            break
+    env.close()
+    return np.array(out)
+
+
+def test_zero_residual_is_the_lqr_exactly():
+    """Wrapper with zero agent action = LQR on the single env, bit for bit (2 rows)."""
+    n_steps = 150
+    venv = ResidualVecEnv(make_sb3_vec_env(ENV, n_envs=2, seed=7), ResidualSpec())
+    obs = venv.reset()
+    assert obs.shape == (2, venv.observation_space.shape[0])
+    applied = []
+    for _ in range(n_steps):
+        venv.step_async(np.zeros((2, 3)))
+        obs, _, done, infos = venv.step_wait()
+        assert not done.any()
+        applied.append([i["applied_action"] for i in infos])
+    venv.close()
+    applied = np.array(applied)
+    for i in range(2):
+        ref = _lqr_actions(7 + i, n_steps)
+        np.testing.assert_array_equal(applied[:, i], ref)
+        assert np.abs(ref).max() > 0.1  # the LQR does drive the crane
+
+
+def test_residual_observation_carries_the_base_command():
+    venv = ResidualVecEnv(make_sb3_vec_env(ENV, n_envs=1, seed=3), ResidualSpec())
+    obs = venv.reset()
+    inner = venv.venv.inner.single_observation_space.shape[0]
+    assert obs.shape == (1, inner + 3)
+    np.testing.assert_array_equal(obs[0, inner:], venv.controllers[0].base_action)
+    assert venv.observation_space.contains(obs[0])
+
+
+def test_controller_and_wrapper_compose_the_same_nonzero_residual():
+    """A deterministic non-zero residual: training wrapper and evaluation controller agree."""
+    spec = ResidualSpec(scale=0.5)
+
+    def residual(k: int) -> np.ndarray:
+        return np.array([np.sin(0.05 * k), -0.5, np.cos(0.03 * k)])
+
+    n = 80
+    venv = ResidualVecEnv(make_sb3_vec_env(ENV, n_envs=1, seed=11), spec)
+    venv.reset()
+    applied = []
+    for k in range(n):
+        venv.step_async(residual(k)[None])
+        _, _, _, infos = venv.step_wait()
+        applied.append(infos[0]["applied_action"])
+    ref = _lqr_actions(11, n, residual=residual, spec=spec)
+    np.testing.assert_array_equal(np.array(applied), ref)
+    lqr = _lqr_actions(11, n)
+    assert np.abs(ref - lqr).max() > 0.1  # the residual changed the closed loop
+
+
+def test_observer_uses_the_applied_action():
+    """The LQR's pendulum filter predicts with the action the crane got, not its own."""
+    env = gym.make(ENV)
+    obs, info = env.reset(seed=2)
+    ctl = ResidualController(ResidualSpec(scale=1.0))
+    ctl.reset(context_from_env(env))
+    ctl.observe(obs, info)
+    eta, Ao, Bo = ctl.base._post
+    a = ctl.combine(np.array([1.0, -1.0, 0.5]))
+    np.testing.assert_allclose(ctl.base.eta, Ao @ eta + Bo @ (a.astype(float) * ctl.base._a_max))
+    assert np.all(np.abs(a) <= 1.0)
+
+
+def test_autoreset_redesigns_the_base_controller():
+    """After an episode ends the next one's controller is designed on the new episode."""
+    venv = ResidualVecEnv(
+        make_sb3_vec_env(ENV, n_envs=1, seed=4, max_episode_steps=5), ResidualSpec()
+    )
+    venv.reset()
+    first = venv.controllers[0].base.ref_err.copy()
+    for _ in range(5):
+        venv.step_async(np.zeros((1, 3)))
+        obs, _, done, infos = venv.step_wait()
+    assert done[0]
+    assert infos[0]["terminal_observation"].shape == obs[0].shape
+    assert venv.controllers[0].base._k == 1  # fresh episode: one observation so far
+    assert not np.array_equal(venv.controllers[0].base.ref_err, first)
+
+
+@pytest.mark.parametrize(
+    "spec, match",
+    [
+        ({"base": "PID"}, "unknown base"),
+        ({"scale": 0.0}, r"scale must be a number in \(0, 2\]"),
+        ({"scale": "big"}, "scale must be"),
+        ({"bse": "LQR"}, "unknown key"),
+        ([1, 2], "expected a mapping"),
+    ],
+)
+def test_residual_spec_errors(spec, match):
+    with pytest.raises(ValueError, match=match):
+        ResidualSpec.from_config(spec)
+
+
+def test_residual_spec_round_trip():
+    assert ResidualSpec.from_config(None) is None
+    s = ResidualSpec.from_config({"base": "LQR", "scale": 0.25})
+    assert ResidualSpec.from_config(s.to_config()) == s
