@@ -11,6 +11,7 @@ import pytest
 
 import crane_env
 from crane_env.envs import randomization as rnd
+from crane_env.envs.core import DEFAULT_WEIGHTS
 
 IDS = crane_env.ENV_IDS
 
@@ -180,6 +181,7 @@ def test_transport_arrives_with_trapezoid_moves():
             "rope_length": 10.0,
             "rope_target": 10.0,
         },
+        reward_weights={"arrival_sway": 20.0},
     )
     env.reset(seed=0)
     core = env.unwrapped.core
@@ -196,6 +198,13 @@ def test_transport_arrives_with_trapezoid_moves():
             break
     assert term and info["success"] and info["termination_reason"] == "arrived"
     assert info["reward_terms"]["success"] > 0
+    # the once-on-arrival sway penalty: 20 per sway tolerance of the sway left at arrival
+    assert 0 < info["sway_m"] < core.tol_sway
+    assert info["reward_terms"]["arrival_sway"] == pytest.approx(
+        -20.0 * info["sway_m"] / core.tol_sway, rel=1e-12
+    )
+    assert core.weights["arrival_sway"] == 20.0
+    assert DEFAULT_WEIGHTS["transport"]["arrival_sway"] == 0.0  # off unless asked for
 
 
 @pytest.mark.parametrize("noise", [False, True])

@@ -27,6 +27,13 @@ crane_env/CraneTransport-v0:
   policy_kwargs:
     net_arch: [128, 128]
     log_std_init: -2.0     # exploration std 0.14 x scale 0.5 = 7 % of full-scale action
+  env_kwargs:
+    # what the evaluation measures: the sway left at arrival (20 per 0.1 m)
+    reward_weights: {arrival_sway: 20.0}
 
 crane_env/CraneSwayDamping-v0:
   n_timesteps: 300000
+  residual: {base: LQR, scale: 0.5}   # as for transport: the agent corrects the LQR
+  policy_kwargs:
+    net_arch: [128, 128]
+    log_std_init: -2.0

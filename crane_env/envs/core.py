@@ -84,6 +84,8 @@ DEFAULT_WEIGHTS = {
         "action": 0.01,  # per second at full drive effort (squared)
         "action_rate": 0.05,  # per second at a full-scale change per step (squared)
         "success": 50.0,  # once, on arrival
+        # once, on arrival: penalty per sway tolerance of the sway left at that moment
+        "arrival_sway": 0.0,
     },
     "sway_damping": {
         "progress": 0.0,
@@ -95,6 +97,7 @@ DEFAULT_WEIGHTS = {
         "action": 0.01,
         "action_rate": 0.05,
         "success": 0.0,
+        "arrival_sway": 0.0,
     },
 }
 
@@ -405,6 +408,7 @@ class TaskCore:
                     "action",
                     "action_rate",
                     "success",
+                    "arrival_sway",
                 )
             }
             terms["failure"] = -10.0
@@ -431,6 +435,7 @@ class TaskCore:
             "action": -w["action"] * effort * dt,
             "action_rate": -w["action_rate"] * rate * dt,
             "success": 0.0,
+            "arrival_sway": 0.0,
             "failure": 0.0,
         }
         ep.distance = dist
@@ -448,6 +453,7 @@ class TaskCore:
         if self.task == "transport" and ep.hold >= self.hold_time - 1e-9:
             terminated = success = True
             terms["success"] = w["success"]
+            terms["arrival_sway"] = -w["arrival_sway"] * sway / self.tol_sway
             ep.done_reason = "arrived"
         info.update(
             reward_terms=terms,

@@ -186,11 +186,13 @@ Per step: `progress` (metres of payload approach to the target) - `time`
 pendulum energy) - `structural` (modal structural energy per 100 J) -
 `setpoint` (squared distance to the set point) - `drive_speed` (squared drive
 speeds relative to their limits; both sway damping only) - `action`
-- `action_rate` + `success` (once, on arrival) + `failure` (-10 on numerical
-instability). Weights are the `reward_weights` kwarg; every term is in
-`info["reward_terms"]` and the terms sum to the reward. The modal energies
-come from :class:`crane_env.modal.ModalEnergy` (one linearisation shared with
-the modal analysis and the baselines).
+- `action_rate` + `success` (once, on arrival) - `arrival_sway` (once, on
+arrival: the equivalent sway left then, per sway tolerance; weight 0 by
+default) + `failure` (-10 on numerical instability). Weights are the
+`reward_weights` kwarg; every term is in `info["reward_terms"]` and the
+terms sum to the reward. The modal energies come from
+:class:`crane_env.modal.ModalEnergy` (one linearisation shared with the modal
+analysis and the baselines).
 
 ## Randomisation
 
