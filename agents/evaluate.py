@@ -11,6 +11,7 @@ drive effort and success rate, as mean and worst case.
     python -m agents.evaluate --pretrained                   # shipped policy vs all baselines
     python -m agents.evaluate --run logs/ppo/CraneTransport-v0_0 --json
     python -m agents.evaluate --policies trapezoid zv-modal lqr --episodes 20 --plots plots/
+    python -m agents.evaluate --pretrained --policies LQR --compare LQR  # paired differences
 """
 
 from __future__ import annotations
@@ -252,6 +253,68 @@ def evaluate(
     return records, traces
 
 
+def paired_comparison(traces: dict, reference: str) -> list[dict]:
+    """Per policy and range, episode-by-episode differences against ``reference``.
+
+    The policies ran the same seeded episodes, so differences are paired:
+    residual sway [m] and transport time [s] of the policy minus the
+    reference's, as mean, standard error of the mean, worst (largest) and the
+    number of episodes in which the policy left less residual sway.
+    """
+    out = []
+    names = list(dict.fromkeys(k[0] for k in traces if k[0] != reference))  # evaluation order
+    if not any(k[0] == reference for k in traces):
+        raise ValueError(f"--compare: {reference!r} is not among the evaluated policies")
+    for rng_name in RANGES:
+        ref = traces.get((reference, rng_name))
+        if ref is None:
+            continue
+        for name in names:
+            res = traces[(name, rng_name)]
+            pairs = list(zip(res, ref, strict=True))  # the same seeds, in order
+            ds = np.array([a.residual_sway_m - b.residual_sway_m for a, b in pairs])
+            dt = np.array([a.transport_time_s - b.transport_time_s for a, b in pairs])
+            n = len(ds)
+            out.append({
+                "policy": name, "reference": reference, "range": rng_name, "episodes": n,
+                "d_residual_sway_m": float(ds.mean()), "d_residual_sway_m_se": _sem(ds),
+                "d_residual_sway_m_worst": float(ds.max()),
+                "less_sway_episodes": int((ds < 0).sum()),
+                "d_transport_time_s": float(dt.mean()), "d_transport_time_s_se": _sem(dt),
+                "d_transport_time_s_worst": float(dt.max()),
+            })  # fmt: skip
+    return out
+
+
+def _sem(d: np.ndarray) -> float:
+    """Standard error of the mean (0 for a single value)."""
+    return float(d.std(ddof=1) / math.sqrt(len(d))) if len(d) > 1 else 0.0
+
+
+def comparison_table(rows: list[dict]) -> str:
+    """Markdown table of :func:`paired_comparison` (differences policy - reference)."""
+    if not rows:
+        return ""
+    ref = rows[0]["reference"]
+    lines = [
+        f"Paired against {ref} (policy - {ref}, same episodes; mean +- standard error, worst):",
+        "",
+        "| policy | range | residual sway [mm] | worst [mm] | less sway in | "
+        "transport time [s] | worst [s] |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['policy']} | {r['range']} "
+            f"| {1e3 * r['d_residual_sway_m']:+.1f} +- {1e3 * r['d_residual_sway_m_se']:.1f} "
+            f"| {1e3 * r['d_residual_sway_m_worst']:+.1f} "
+            f"| {r['less_sway_episodes']} / {r['episodes']} "
+            f"| {r['d_transport_time_s']:+.2f} +- {r['d_transport_time_s_se']:.2f} "
+            f"| {r['d_transport_time_s_worst']:+.1f} |"
+        )
+    return "\n".join(lines)
+
+
 def markdown_table(records: list[dict]) -> str:
     """The evaluation table (mean / worst)."""
     head = (
@@ -385,6 +448,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true", help="print the records as JSON")
     ap.add_argument("--plots", metavar="DIR", default=None)
     ap.add_argument("--out", metavar="PREFIX", default=None, help="write PREFIX.json and PREFIX.md")
+    ap.add_argument("--compare", metavar="NAME", default=None,
+                    help="also report episode-paired differences against this policy")  # fmt: skip
     ap.add_argument("--env-kwargs", nargs="*", default=None, metavar="KEY:VALUE",
                     help="env kwargs (RL runs bring their own from config.yml)")  # fmt: skip
     args = ap.parse_args(argv)
@@ -402,19 +467,32 @@ def main(argv: list[str] | None = None) -> int:
         from agents.train import parse_env_kwargs
 
         env_kwargs.update(parse_env_kwargs(args.env_kwargs))
+        if args.compare is not None and args.compare not in [p.name for p in pols]:
+            raise ValueError(
+                f"--compare: {args.compare!r} is not among the policies "
+                f"{[p.name for p in pols]}"
+            )
         records, traces = evaluate(
             pols, args.env, args.episodes, args.seed, args.ranges,
             keep_traces=args.plots is not None, env_kwargs=env_kwargs,
         )  # fmt: skip
+        paired = [] if args.compare is None else paired_comparison(traces, args.compare)
     except (ValueError, FileNotFoundError, KeyError) as exc:
         print(f"agents.evaluate: error: {exc}", file=sys.stderr)
         return 2
     table = markdown_table(records)
+    if paired:
+        table += "\n\n" + comparison_table(paired)
     text = json.dumps(records, indent=2, allow_nan=False)
     print(text if args.json else table)
     if args.out:
         _atomic(Path(args.out + ".json"), text + "\n")
         _atomic(Path(args.out + ".md"), table + "\n")
+        if paired:
+            _atomic(
+                Path(args.out + ".compare.json"),
+                json.dumps(paired, indent=2, allow_nan=False) + "\n",
+            )
     if args.plots:
         for p in plots(traces, records, args.plots):
             print(f"wrote {p}", file=sys.stderr)

@@ -164,3 +164,28 @@ def test_evaluate_cli_json(capsys):
     recs = json.loads(capsys.readouterr().out)
     assert recs[0]["policy"] == "trapezoid" and recs[0]["range"] == "held_out"
     assert evaluate.main(["--policies", "nonsense", "--episodes", "1"]) == 2
+
+
+def test_paired_comparison_known_answer():
+    """Differences policy - reference over the same episodes: mean, standard error, wins."""
+    from agents.evaluate import EpisodeResult, comparison_table, paired_comparison
+
+    def res(sway, time):
+        pairs = enumerate(zip(sway, time, strict=True))
+        return [EpisodeResult(i, True, t, s, 0.0, 0.0, 0.0, 1) for i, (s, t) in pairs]
+
+    traces = {
+        ("LQR", "train"): res([0.03, 0.04, 0.05], [40.0, 50.0, 60.0]),
+        ("agent", "train"): res([0.02, 0.05, 0.03], [41.0, 49.0, 57.0]),
+    }
+    (row,) = paired_comparison(traces, "LQR")
+    assert row["policy"] == "agent" and row["episodes"] == 3
+    assert row["d_residual_sway_m"] == pytest.approx((-0.01 + 0.01 - 0.02) / 3)
+    assert row["d_residual_sway_m_se"] == pytest.approx(0.01527525 / 3**0.5, rel=1e-6)
+    assert row["d_residual_sway_m_worst"] == pytest.approx(0.01)
+    assert row["less_sway_episodes"] == 2
+    assert row["d_transport_time_s"] == pytest.approx(-1.0)
+    assert row["d_transport_time_s_worst"] == pytest.approx(1.0)
+    assert "| agent | train | -6.7 +- 8.8 |" in comparison_table([row])
+    with pytest.raises(ValueError, match="not among"):
+        paired_comparison(traces, "PID")

@@ -6,7 +6,7 @@ eval_episodes: null
 eval_freq: null
 final_eval_episodes: 10
 hyperparams: None
-log_folder: logs
+log_folder: /tmp/runs/s1
 n_envs: null
 n_timesteps: 500000
 no_final_eval: true

@@ -5,6 +5,9 @@ env_kwargs: {}
 eval_freq: 40000
 eval_episodes: 8
 save_freq: 40000
+residual:
+  base: LQR
+  scale: 0.5
 policy: MlpPolicy
 n_steps: 256
 batch_size: 256
@@ -18,4 +21,4 @@ policy_kwargs:
   net_arch:
   - 128
   - 128
-  log_std_init: -1.0
+  log_std_init: -2.0

@@ -1,10 +1,15 @@
 n_timesteps: 1000000
 n_envs: 8
 normalize: true
-env_kwargs: {}
+env_kwargs:
+  reward_weights:
+    arrival_sway: 20.0
 eval_freq: 40000
 eval_episodes: 8
 save_freq: 40000
+residual:
+  base: LQR
+  scale: 0.5
 policy: MlpPolicy
 n_steps: 256
 batch_size: 256
@@ -18,4 +23,4 @@ policy_kwargs:
   net_arch:
   - 128
   - 128
-  log_std_init: -1.0
+  log_std_init: -2.0
