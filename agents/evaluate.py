@@ -11,6 +11,10 @@ drive effort and success rate, as mean and worst case.
     python -m agents.evaluate --pretrained                   # shipped policy vs all baselines
     python -m agents.evaluate --run logs/ppo/CraneTransport-v0_0 --json
     python -m agents.evaluate --policies trapezoid zv-modal lqr --episodes 20 --plots plots/
+    python -m agents.evaluate --run logs/ppo_rllib/CraneTransport-v0_0 --ray auto   # Ray tasks
+
+Run folders of either engine (stable-baselines3 or RLlib, ``engine:`` in their
+``config.yml``) are loaded with the matching adapter.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.policy import EpisodeContext, context_from_env
+from crane_env._ray import RayTaskFailed
 
 RANGES = ("train", "held_out")
 PRETRAINED = Path(__file__).with_name("pretrained")
@@ -76,6 +81,31 @@ class SB3Policy:
             )
         a, _ = self.model.predict(o.astype(np.float32), deterministic=True)
         return np.asarray(a, dtype=np.float32)
+
+
+def run_engine(folder: str | os.PathLike) -> str:
+    """``"sb3"`` or ``"rllib"``: the training engine of a run folder (``config.yml``)."""
+    cfg = Path(folder) / "config.yml"
+    if not cfg.exists():
+        return "sb3"  # shipped policies and older runs
+    import yaml
+
+    return str((yaml.safe_load(cfg.read_text()) or {}).get("engine", "sb3"))
+
+
+def load_run_policy(folder: str | os.PathLike, name: str | None = None):
+    """The policy of a run folder, with the adapter of the engine that trained it."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"no run folder {folder}")
+    engine = run_engine(folder)
+    if engine == "sb3":
+        return SB3Policy(folder, name=name)
+    if engine == "rllib":
+        from agents.rllib import RLlibPolicy
+
+        return RLlibPolicy(folder, name=name)
+    raise ValueError(f"{folder}/config.yml: unknown engine {engine!r} (sb3 or rllib)")
 
 
 def _run_env_kwargs(folder: Path) -> dict:
@@ -215,13 +245,39 @@ def evaluate(
     ranges=RANGES,
     keep_traces: bool = False,
     env_kwargs: dict | None = None,
+    ray_address: str | None = None,
+    max_retries: int = 2,
 ):
-    """Run every policy on the same seeded episodes; returns (records, traces)."""
+    """Run every policy on the same seeded episodes; returns (records, traces).
+
+    With ``ray_address`` (``"local"``, ``"auto"``, ``"ray://host:10001"``) every
+    episode is a Ray task (policies shipped once through the object store;
+    a failed task is retried ``max_retries`` times, then reported as
+    :class:`crane_env._ray.RayTaskFailed`); the records equal the serial ones.
+    """
     import gymnasium as gym
 
     import crane_env  # noqa: F401
 
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
     records, traces = [], {}
+    if ray_address is not None:
+        from crane_env._ray import connect, ray_map
+
+        connect(ray_address)
+        jobs = [(r, k, seed + i, keep_traces and i == 0)
+                for r in ranges for k in range(len(policies)) for i in range(episodes)]  # fmt: skip
+        done = ray_map(_episode_task, jobs, shared=(policies, env_id, dict(env_kwargs or {})),
+                       max_retries=max_retries, what="episode")  # fmt: skip
+        results = dict(zip(jobs, done, strict=True))
+        for rng_name in ranges:
+            for k, pol in enumerate(policies):
+                res = [results[(rng_name, k, seed + i, keep_traces and i == 0)]
+                       for i in range(episodes)]  # fmt: skip
+                records.append(summarize(pol.name, rng_name, res))
+                traces[(pol.name, rng_name)] = res
+        return records, traces
     for rng_name in ranges:
         env = gym.make(env_id, randomization=rng_name, **(env_kwargs or {}))
         for pol in policies:
@@ -233,6 +289,23 @@ def evaluate(
             traces[(pol.name, rng_name)] = res
         env.close()
     return records, traces
+
+
+_TASK_ENVS: dict[tuple, object] = {}  # per worker process: envs reused across episode tasks
+
+
+def _episode_task(shared: tuple, job: tuple) -> EpisodeResult:
+    """One episode as a Ray task: ``shared`` = (policies, env id, env kwargs)."""
+    import gymnasium as gym
+
+    import crane_env  # noqa: F401
+
+    policies, env_id, env_kwargs = shared
+    rng_name, k, seed, keep = job
+    key = (env_id, rng_name, json.dumps(env_kwargs, sort_keys=True, default=str))
+    if key not in _TASK_ENVS:
+        _TASK_ENVS[key] = gym.make(env_id, randomization=rng_name, **env_kwargs)
+    return run_episode(_TASK_ENVS[key], policies[k], seed, keep_trace=keep)
 
 
 def markdown_table(records: list[dict]) -> str:
@@ -334,7 +407,7 @@ def build_policies(names: list[str], runs: list[str], pretrained: bool, env_id: 
 
     pols = [make_baseline(n) for n in names]
     for r in runs:
-        pols.append(SB3Policy(r))
+        pols.append(load_run_policy(r))
     if pretrained:
         folder = PRETRAINED / env_id.split("/")[-1]
         if not folder.exists():
@@ -358,7 +431,8 @@ def main(argv: list[str] | None = None) -> int:
         metavar="NAME",
         help=f"baselines (default: all): {', '.join(BASELINE_NAMES)}",
     )
-    ap.add_argument("--run", action="append", default=[], metavar="DIR", help="SB3 run folder")
+    ap.add_argument("--run", action="append", default=[], metavar="DIR",
+                    help="run folder (SB3 or RLlib)")  # fmt: skip
     ap.add_argument("--pretrained", action="store_true", help="include the shipped policy")
     ap.add_argument("--episodes", type=int, default=10)
     ap.add_argument("--seed", type=int, default=1000)
@@ -368,6 +442,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", metavar="PREFIX", default=None, help="write PREFIX.json and PREFIX.md")
     ap.add_argument("--env-kwargs", nargs="*", default=None, metavar="KEY:VALUE",
                     help="env kwargs (RL runs bring their own from config.yml)")  # fmt: skip
+    ap.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                    help="run the episodes as Ray tasks: local (default), auto or "
+                    "ray://host:10001")  # fmt: skip
+    ap.add_argument("--max-retries", type=int, default=2,
+                    help="retries of a failed Ray task before the run fails")  # fmt: skip
     args = ap.parse_args(argv)
     try:
         names = BASELINE_NAMES if args.policies is None else args.policies
@@ -386,10 +465,14 @@ def main(argv: list[str] | None = None) -> int:
         records, traces = evaluate(
             pols, args.env, args.episodes, args.seed, args.ranges,
             keep_traces=args.plots is not None, env_kwargs=env_kwargs,
+            ray_address=args.ray, max_retries=args.max_retries,
         )  # fmt: skip
-    except (ValueError, FileNotFoundError, KeyError) as exc:
+    except (ValueError, FileNotFoundError, KeyError, ImportError) as exc:
         print(f"agents.evaluate: error: {exc}", file=sys.stderr)
         return 2
+    except RayTaskFailed as exc:  # a Ray task failed after its retries
+        print(f"agents.evaluate: error: {exc}", file=sys.stderr)
+        return 1
     table = markdown_table(records)
     text = json.dumps(records, indent=2, allow_nan=False)
     print(text if args.json else table)

@@ -16,6 +16,9 @@ when it exists; ``--resume`` continues the newest one):
   ``vecnormalize.pkl``; ``evaluation.json`` / ``evaluation.md`` at the end.
 
 ``--resume`` continues an interrupted run from its last checkpoint.
+``--set key:value`` overrides single hyperparameters (sweeps use it).
+``--engine rllib`` trains RLlib's PPO instead, with ``--num-env-runners`` and
+``--address`` (:mod:`agents.rllib`; same layout under ``<log-folder>/ppo_rllib/``).
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ from typing import Any
 
 HYPERPARAMS = Path(__file__).with_name("hyperparams")
 ALGOS = ("ppo", "sac", "td3")
+ENGINES = ("sb3", "rllib")
 DEFAULT_ENV = "crane_env/CraneTransport-v0"
 
 
@@ -67,9 +71,32 @@ def parse_env_kwargs(items: list[str] | None) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for item in items or []:
         if ":" not in item:
-            raise ValueError(f"--env-kwargs expects key:value, got {item!r}")
+            raise ValueError(f"expected key:value, got {item!r}")
         key, value = item.split(":", 1)
         out[key] = _yaml().safe_load(value)
+    return out
+
+
+def apply_overrides(hp: dict[str, Any], items: list[str] | None) -> dict[str, Any]:
+    """``--set key:value`` hyperparameter overrides; dotted keys reach into nested blocks.
+
+    ``policy_kwargs.net_arch:[64,64]`` sets ``hp["policy_kwargs"]["net_arch"]``;
+    values are parsed as YAML. Returns a new dict (``hp`` is not changed).
+    """
+    import copy
+
+    out = copy.deepcopy(hp)
+    for key, value in parse_env_kwargs(items).items():
+        parts = key.split(".")
+        if not all(parts):
+            raise ValueError(f"--set: bad key {key!r}")
+        node = out
+        for p in parts[:-1]:
+            child = node.setdefault(p, {})
+            if not isinstance(child, dict):
+                raise ValueError(f"--set {key}: {p!r} is not a block of hyperparameters")
+            node = child
+        node[parts[-1]] = value
     return out
 
 
@@ -219,6 +246,16 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--final-eval-episodes", type=int, default=10)
     ap.add_argument("--hyperparams", type=Path, default=None, help="another yml file")
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--set", nargs="*", default=None, metavar="KEY:VALUE",
+                    help="override hyperparameters of the yml file (dotted keys for nested "
+                    "blocks, e.g. learning_rate:1e-4 policy_kwargs.net_arch:[64,64])")  # fmt: skip
+    ap.add_argument("--engine", choices=ENGINES, default="sb3",
+                    help="sb3 (stable-baselines3, default) or rllib (Ray RLlib PPO; "
+                    "pip install 'crane-env[ray]')")  # fmt: skip
+    ap.add_argument("--num-env-runners", type=int, default=None,
+                    help="rllib: remote env-runner actors (default from the yml: 0)")
+    ap.add_argument("--address", default=None,
+                    help="rllib: Ray cluster (auto, ray://host:10001; default: a local one)")
     return ap
 
 
@@ -236,7 +273,8 @@ def train(args: argparse.Namespace, argv: list[str]) -> Path:
         raise ValueError(f"unknown env {args.env!r}; registered: {', '.join(crane_env.ENV_IDS)}")
     folder = run_folder(args.log_folder, args.algo, args.env, args.seed, args.resume)
     ckpt = folder / "checkpoints"
-    hp = load_hyperparams(args.algo, args.env, args.hyperparams)
+    hp = apply_overrides(load_hyperparams(args.algo, args.env, args.hyperparams),
+                         getattr(args, "set", None))  # fmt: skip
     if args.resume and (folder / "config.yml").exists():
         hp = _yaml().safe_load((folder / "config.yml").read_text())
     n_timesteps = int(args.n_timesteps if args.n_timesteps is not None else hp.pop("n_timesteps"))
@@ -371,8 +409,15 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     try:
-        folder = train(args, argv)
-    except (ValueError, FileNotFoundError) as exc:
+        if args.engine == "rllib":
+            from agents.rllib import train_rllib
+
+            folder = train_rllib(args, argv)
+        else:
+            if args.address is not None or args.num_env_runners is not None:
+                raise ValueError("--address and --num-env-runners need --engine rllib")
+            folder = train(args, argv)
+    except (ValueError, FileNotFoundError, ImportError) as exc:
         print(f"train.py: error: {exc}", file=sys.stderr)
         return 2
     if not args.no_final_eval:
