@@ -1,7 +1,8 @@
 """Diagnosis of a measurement campaign: what the model gets wrong, the cause, the gain.
 
 ``crane-env identify CAMPAIGN_DIR --json report.json --report report.md --plots DIR``
-(:func:`identify`, :func:`add_identify_parser`):
+(:func:`identify`, :func:`add_identify_parser`; ``--ray ADDRESS`` fans the
+per-experiment work and the extension fits out as Ray tasks, same report):
 
 1. **Estimates.** Every experiment's free-vibration window
    (:func:`crane_env.estimators.free_window`) gives natural frequencies and
@@ -69,6 +70,7 @@ import argparse
 import json
 import math
 import os
+import sys
 import tempfile
 import time
 import warnings
@@ -338,35 +340,81 @@ class Diagnosis:
         self.calibration = None
         self._estimates: dict[str, dict[str, list]] = {}
         self._replay_cache: dict[tuple, ReplayResult | None] = {}
+        self.threads: int | None = 1
+        self.ray_tasks: dict | None = None  # {"max_retries": n}: fan out as Ray tasks
+
+    # ------------------------------------------------------------- fan-out
+    def _map(self, fn, items: Sequence, what: str) -> list:
+        """``[fn(self, item) for item in items]``, as Ray tasks when ``ray_tasks`` is set.
+
+        The tasks get a copy of this diagnosis (put in the object store once per
+        call) and return plain results that are merged here in input order, so
+        the outcome is the serial one.
+        """
+        items = list(items)
+        if self.ray_tasks is None or len(items) < 2:
+            return [fn(self, it) for it in items]
+        from crane_env._ray import ray_map
+
+        return ray_map(fn, items, shared=self, what=what, **self.ray_tasks)
+
+    def __getstate__(self) -> dict:
+        d = dict(self.__dict__)
+        d["ray_tasks"] = None  # a shipped copy computes serially
+        return d
+
+    def prefetch_replays(self, keys: Sequence[tuple[str, dict]]) -> None:
+        """Replay ``(experiment id, effects)`` pairs missing from the cache (fanned out)."""
+        todo, seen = [], set()
+        for eid, effects in keys:
+            k = (eid, json.dumps(effects, sort_keys=True))
+            if k not in self._replay_cache and k not in seen and self.exps[eid].replayable:
+                seen.add(k)
+                todo.append((eid, effects))
+        for (eid, effects), rep in zip(todo, self._map(_replay_task, todo, "replay"),
+                                       strict=True):  # fmt: skip
+            self._replay_cache[(eid, json.dumps(effects, sort_keys=True))] = rep
 
     # ------------------------------------------------------------ estimates
     def estimate(self) -> None:
         """Identified modes of every experiment and direction (once)."""
+        ids = list(self.exps)
+        for eid, out in zip(ids, self._map(_estimate_task, ids, "estimate"), strict=True):
+            ed = self.exps[eid]
+            ed.has_cmd, ed.replayable = out["has_cmd"], out["replayable"]
+            ed.notes.extend(out["notes"])
+            ed.noise.update(out["noise"])
+            ed.floor.update(out["floor"])
+            self._estimates[eid] = out["estimates"]
+
+    def _estimate_one(self, eid: str) -> dict:
+        """Modal estimates, noise and replay floors of one experiment (no state changed)."""
         from crane_env.estimators import DIRECTION_CHANNELS, SWAY_CHANNEL, experiment_modes
 
-        for eid, ed in self.exps.items():
-            e = ed.exp
-            ed.has_cmd = all(e.has(c) for c in _CMD)
-            ed.replayable = e.excitation != "free_decay"
-            if not ed.replayable:
-                ed.notes.append("free_decay: not replayed (initial disturbance unknown)")
-            out = {}
-            for d in ("radial", "slewing"):
-                chans = DIRECTION_CHANNELS[d]
-                if e.has(SWAY_CHANNEL[d]):
-                    chans = (*chans, SWAY_CHANNEL[d])
-                try:
-                    out[d] = experiment_modes(e, d, channels=chans, min_snr=self.min_snr)
-                except ValueError as exc:
-                    ed.notes.append(f"{d}: no modal estimates ({exc})")
-                    out[d] = []
-            self._estimates[eid] = out
-            for g, cols in REPLAY_GROUPS.items():
-                for c in cols:
-                    if e.has(c):
-                        ed.noise[c] = _noise_std(e.column(c))
-                        floor = _phase_floor(e.t, e.column(c), e.nominal_dt)
-                        ed.floor[c] = REPLAY_FLOOR if g == "drives" else floor
+        e = self.exps[eid].exp
+        res: dict = {"has_cmd": all(e.has(c) for c in _CMD),
+                     "replayable": e.excitation != "free_decay", "notes": [], "noise": {},
+                     "floor": {}}  # fmt: skip
+        if not res["replayable"]:
+            res["notes"].append("free_decay: not replayed (initial disturbance unknown)")
+        out = {}
+        for d in ("radial", "slewing"):
+            chans = DIRECTION_CHANNELS[d]
+            if e.has(SWAY_CHANNEL[d]):
+                chans = (*chans, SWAY_CHANNEL[d])
+            try:
+                out[d] = experiment_modes(e, d, channels=chans, min_snr=self.min_snr)
+            except ValueError as exc:
+                res["notes"].append(f"{d}: no modal estimates ({exc})")
+                out[d] = []
+        res["estimates"] = out
+        for g, cols in REPLAY_GROUPS.items():
+            for c in cols:
+                if e.has(c):
+                    res["noise"][c] = _noise_std(e.column(c))
+                    floor = _phase_floor(e.t, e.column(c), e.nominal_dt)
+                    res["floor"][c] = REPLAY_FLOOR if g == "drives" else floor
+        return res
 
     def _modal(self, params: CraneParameters, e: Experiment):
         from crane_env.estimators import window_position
@@ -410,28 +458,38 @@ class Diagnosis:
 
     def build_terms(self) -> None:
         """Modal terms of every experiment against the calibrated base model."""
+        ids = list(self.exps)
+        for eid, (terms, rep) in zip(ids, self._map(_terms_task, ids, "build_terms"),
+                                     strict=True):  # fmt: skip
+            self.exps[eid].terms = terms
+            if rep is not None:
+                self._replay_cache[(eid, json.dumps({}, sort_keys=True))] = rep[0]
+
+    def _terms_one(self, eid: str) -> list[ModalTerm]:
+        """Modal terms of one experiment (with the bias correction of its own replay)."""
         from crane_env.estimators import match_modes, window_position
 
-        for eid, ed in self.exps.items():
-            e = ed.exp
-            res = self._modal(self.params, e)
-            xw, lw = window_position(e)
-            model = CraneModel(self.params, _op_during(e))
-            x0, l0 = float(e.column("x_tr")[0]), float(e.column("l")[0])
-            basis = modal_damping_basis(model, x0, l0)
-            sens = {k: projected_damping_ratios(res, D) for k, D in basis.items()}
-            ed.terms = []
-            for d, est in self._estimates[eid].items():
-                for mt in match_modes(est, res, d, rel_tol=DIAG_GATE):
-                    s = mt.estimate
-                    ed.terms.append(ModalTerm(
-                        eid, d, mt.kind, s.frequency, s.frequency_std, s.damping, s.damping_std,
-                        mt.model_frequency, {k: float(v[mt.mode]) for k, v in sens.items()},
-                        e.modal_operating_point().payload_mass, xw, lw,
-                        abs(mt.relative_error) <= MATCH_GATE, mt.mode,
-                    ))  # fmt: skip
-            if ed.replayable:
-                self._bias_correct(ed, res)
+        ed = self.exps[eid]
+        e = ed.exp
+        res = self._modal(self.params, e)
+        xw, lw = window_position(e)
+        model = CraneModel(self.params, _op_during(e))
+        x0, l0 = float(e.column("x_tr")[0]), float(e.column("l")[0])
+        basis = modal_damping_basis(model, x0, l0)
+        sens = {k: projected_damping_ratios(res, D) for k, D in basis.items()}
+        ed.terms = []
+        for d, est in self._estimates[eid].items():
+            for mt in match_modes(est, res, d, rel_tol=DIAG_GATE):
+                s = mt.estimate
+                ed.terms.append(ModalTerm(
+                    eid, d, mt.kind, s.frequency, s.frequency_std, s.damping, s.damping_std,
+                    mt.model_frequency, {k: float(v[mt.mode]) for k, v in sens.items()},
+                    e.modal_operating_point().payload_mass, xw, lw,
+                    abs(mt.relative_error) <= MATCH_GATE, mt.mode,
+                ))  # fmt: skip
+        if ed.replayable:
+            self._bias_correct(ed, res)
+        return ed.terms
 
     def _bias_correct(self, ed: _Exp, res) -> None:
         """Uncertainty of the linear modal prediction, seen on the base model's own replay.
@@ -748,11 +806,14 @@ class Diagnosis:
         findings, candidates = [], []
         remaining = list(self.extensions)
         while remaining:
+            self.prefetch_replays([(eid, effects) for eid in held])
             c0, n0 = self.chi2(self.terms(held, effects))
             e0 = math.sqrt(c0 / max(n0, 1))
             round_c = []
-            for name in remaining:
-                f = self.fit(name, effects)
+            fits = self._map(_fit_task, [(name, effects) for name in remaining], "fit")
+            self.prefetch_replays([(eid, {**effects, f["effect"]: f["values"]})
+                                   for f in fits if f is not None for eid in held])  # fmt: skip
+            for name, f in zip(remaining, fits, strict=True):
                 if f is None:
                     candidates.append({"effect": name, "on_top_of": sorted(effects),
                                        "applicable": False,
@@ -825,6 +886,32 @@ class Diagnosis:
         return out
 
 
+# ======================================================= fan-out tasks
+# Module-level functions of (diagnosis copy, item): what one Ray task computes.
+def _estimate_task(dg: Diagnosis, eid: str) -> dict:
+    with blas_threads(dg.threads):
+        return dg._estimate_one(eid)
+
+
+def _terms_task(dg: Diagnosis, eid: str) -> tuple[list[ModalTerm], tuple | None]:
+    with blas_threads(dg.threads):
+        terms = dg._terms_one(eid)
+    key = (eid, json.dumps({}, sort_keys=True))
+    return terms, ((dg._replay_cache[key],) if key in dg._replay_cache else None)
+
+
+def _replay_task(dg: Diagnosis, job: tuple[str, dict]) -> ReplayResult | None:
+    eid, effects = job
+    with blas_threads(dg.threads):
+        return dg._replay(dg.exps[eid], effects)
+
+
+def _fit_task(dg: Diagnosis, job: tuple[str, dict]) -> dict | None:
+    name, fixed = job
+    with blas_threads(dg.threads):
+        return dg.fit(name, fixed)
+
+
 # ============================================================== public API
 @dataclass
 class IdentifyResult:
@@ -837,7 +924,8 @@ class IdentifyResult:
 
 
 def identify(campaign: str | os.PathLike | Campaign, extensions: Sequence[str] | None = None,
-             min_snr: float = MIN_SNR, threads: int | None = 1) -> IdentifyResult:  # fmt: skip
+             min_snr: float = MIN_SNR, threads: int | None = 1, ray_address: str | None = None,
+             max_retries: int = 2) -> IdentifyResult:  # fmt: skip
     """Diagnose a campaign (module docstring): verdict, findings, base model errors.
 
     Parameters
@@ -851,6 +939,14 @@ def identify(campaign: str | os.PathLike | Campaign, extensions: Sequence[str] |
         Smallest amplitude / standard error of a used modal estimate.
     threads
         OpenBLAS threads during the diagnosis (:class:`blas_threads`; None: unchanged).
+    ray_address
+        Fan the per-experiment work (modal estimates, modal terms, replays) and the
+        extension fits out as Ray tasks: ``"local"`` (a local instance), ``"auto"``
+        or ``"ray://host:10001"`` (:func:`crane_env._ray.connect`). The report is the
+        serial one.
+    max_retries
+        Retries of a failed Ray task; one that still fails raises
+        :class:`crane_env._ray.RayTaskFailed` (nothing is dropped).
 
     Returns
     -------
@@ -869,16 +965,24 @@ def identify(campaign: str | os.PathLike | Campaign, extensions: Sequence[str] |
     """
     for n in extensions or ():
         get_extension(n)._require()  # before reading anything
+    fan_out = None
+    if ray_address is not None:
+        from crane_env._ray import connect
+
+        connect(ray_address)
+        fan_out = {"max_retries": int(max_retries)}
     with blas_threads(threads):
-        return _identify(campaign, extensions, min_snr)
+        return _identify(campaign, extensions, min_snr, threads, fan_out)
 
 
-def _identify(campaign, extensions, min_snr) -> IdentifyResult:
+def _identify(campaign, extensions, min_snr, threads=1, fan_out=None) -> IdentifyResult:
     from scipy.stats import chi2 as chi2_dist
 
     t0 = time.perf_counter()
     camp = campaign if isinstance(campaign, Campaign) else read_campaign(campaign)
     dg = Diagnosis(camp, extensions, min_snr)
+    dg.threads = threads
+    dg.ray_tasks = fan_out
     dg.estimate()
     dg.calibrate()
     dg.build_terms()
@@ -1211,6 +1315,11 @@ def add_identify_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--extensions", default=None, metavar="LIST",
                    help="comma-separated extensions to try (default: all available: "
                    + ", ".join(available_extensions()) + ")")  # fmt: skip
+    p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                   help="fan the experiments out as Ray tasks: local (default), auto or "
+                   "ray://host:10001 (pip install 'crane-env[ray]')")  # fmt: skip
+    p.add_argument("--max-retries", type=int, default=2,
+                   help="retries of a failed Ray task before the diagnosis fails")
     p.set_defaults(func=identify_main)
     return p
 
@@ -1228,7 +1337,19 @@ def identify_main(args: argparse.Namespace) -> int:
                     f"--extensions: {e!r} is not yet available (needs extra "
                     "degrees of freedom in the derivation; see issue 6)"
                 )
-    res = identify(args.campaign, ext)
+    if getattr(args, "max_retries", 2) < 0:
+        raise ValueError(f"--max-retries must be >= 0, got {args.max_retries}")
+    from crane_env._ray import RayTaskFailed
+
+    try:
+        res = identify(args.campaign, ext, ray_address=getattr(args, "ray", None),
+                       max_retries=getattr(args, "max_retries", 2))  # fmt: skip
+    except ImportError as exc:  # --ray without the extra: the install hint
+        print(f"crane-env identify: error: {exc}", file=sys.stderr)
+        return 2
+    except RayTaskFailed as exc:
+        print(f"crane-env identify: error: {exc}", file=sys.stderr)
+        return 1
     write_outputs(res, args.json, args.report, args.plots)
     names = ", ".join(f["effect"] for f in res.report["findings"]) or "-"
     print(f"verdict: {res.report['verdict']}; findings: {names} ({res.seconds:.1f} s)")
