@@ -145,6 +145,7 @@ class EpisodeResult:
     drive_effort: float
     steps: int
     trace: dict = field(default_factory=dict, repr=False)
+    episode_return: float = 0.0  # sum of the env's rewards
 
 
 def _sway(pts: np.ndarray) -> float:
@@ -159,12 +160,13 @@ def run_episode(env, policy, seed: int, keep_trace: bool = False) -> EpisodeResu
     u = env.unwrapped
     core = u.core
     dt = core.control_period
-    peak, jib2, effort, n = 0.0, 0.0, 0.0, 0
+    peak, jib2, effort, n, total_reward = 0.0, 0.0, 0.0, 0, 0.0
     trace = {"t": [], "sway": [], "distance": []} if keep_trace else {}
     success = False
     while True:
         a = np.clip(np.asarray(policy.act(obs, info), dtype=np.float32), -1.0, 1.0)
-        obs, _, term, trunc, info = env.step(a)
+        obs, reward, term, trunc, info = env.step(a)
+        total_reward += float(reward)
         n += 1
         s = _sway(u._pts[0])
         peak = max(peak, s)
@@ -207,6 +209,7 @@ def run_episode(env, policy, seed: int, keep_trace: bool = False) -> EpisodeResu
         drive_effort=effort / max(n, 1),
         steps=n,
         trace=trace,
+        episode_return=total_reward,
     )
 
 
@@ -230,6 +233,7 @@ def summarize(policy: str, rng_name: str, results: list[EpisodeResult]) -> dict:
         "jib_tip_rms_m_worst": float(arr("jib_tip_rms_m").max()),
         "drive_effort": float(arr("drive_effort").mean()),
         "success_rate": float(np.mean([r.success for r in results])),
+        "episode_return": float(arr("episode_return").mean()),
     }
     for k, v in out.items():
         if isinstance(v, float) and not math.isfinite(v):

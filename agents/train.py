@@ -73,8 +73,19 @@ def parse_env_kwargs(items: list[str] | None) -> dict[str, Any]:
         if ":" not in item:
             raise ValueError(f"expected key:value, got {item!r}")
         key, value = item.split(":", 1)
-        out[key] = _yaml().safe_load(value)
+        out[key] = parse_value(value)
     return out
+
+
+def parse_value(text: str) -> Any:
+    """A command-line value as YAML, with ``1e-4``-style floats (YAML 1.1 reads a string)."""
+    value = _yaml().safe_load(text)
+    if isinstance(value, str):
+        try:
+            return float(value) if any(c in value.lower() for c in ".en") else int(value)
+        except ValueError:
+            return value
+    return value
 
 
 def apply_overrides(hp: dict[str, Any], items: list[str] | None) -> dict[str, Any]:

@@ -13,7 +13,6 @@ naming the item -- a result is never silently dropped.
 from __future__ import annotations
 
 import importlib
-import os
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any, TypeVar
 
@@ -62,7 +61,6 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> Any:
     ray = require_ray("Ray fan-out")
     if ray.is_initialized():
         return ray
-    os.environ.setdefault("RAY_DEDUP_LOGS", "0")
     kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": True}
     if address in (None, "", "local"):
         if num_cpus is not None:
