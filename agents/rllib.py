@@ -286,6 +286,7 @@ class _LivePolicy(RLlibPolicy):
 
 def train_rllib(args: argparse.Namespace, argv: list[str]) -> Path:
     """One (or a resumed) RLlib PPO run in the SB3 run-folder layout; returns its folder."""
+    import crane_env
     from agents.train import (
         HYPERPARAMS,
         _atomic_write,
@@ -296,13 +297,11 @@ def train_rllib(args: argparse.Namespace, argv: list[str]) -> Path:
         run_folder,
     )
 
-    require_ray("train.py --engine rllib", "ray.rllib")
-    import crane_env
-
     if args.env not in crane_env.ENV_IDS:
         raise ValueError(f"unknown env {args.env!r}; registered: {', '.join(crane_env.ENV_IDS)}")
     if args.algo != "ppo":
         raise ValueError(f"--engine rllib trains ppo only, not {args.algo!r}")
+    require_ray("train.py --engine rllib", "ray.rllib")
     folder = run_folder(args.log_folder, "ppo_rllib", args.env, args.seed, args.resume)
     ckpt = folder / "checkpoints"
     if args.resume and (folder / "config.yml").exists():
@@ -329,8 +328,11 @@ def train_rllib(args: argparse.Namespace, argv: list[str]) -> Path:
             "save_freq": int(take("save_freq", args.save_freq, 20_000)),
             **hp,
         }  # fmt: skip
-    if args.num_env_runners is not None:  # may change on resume (another cluster)
-        config["num_env_runners"] = int(args.num_env_runners)
+    if args.resume:  # as with SB3: the recorded config, with a new total or runner count
+        if args.n_timesteps is not None:
+            config["n_timesteps"] = int(args.n_timesteps)
+        if args.num_env_runners is not None:  # e.g. resumed on another cluster
+            config["num_env_runners"] = int(args.num_env_runners)
     if config["num_env_runners"] < 0:
         raise ValueError(f"--num-env-runners must be >= 0, got {config['num_env_runners']}")
     for key in ("n_timesteps", "num_envs_per_env_runner", "eval_freq", "eval_episodes",
