@@ -267,8 +267,9 @@ def test_sweep_rllib_and_failed_trials_are_listed(ray_local, tmp_path):
     from agents import sweep
 
     out = tmp_path / "table"
-    rc = sweep.main(["--engine", "rllib", "--env", DAMPING, "-n", "200", "--grid", "lr",
-                     "1e-4", "-1.0", "--seeds", "0", "--set", "num_envs_per_env_runner:2",
+    rc = sweep.main(["--engine", "rllib", "--env", DAMPING, "-n", "200", "--grid",
+                     "model.fcnet_activation", "tanh", "no-such-activation", "--seeds", "0",
+                     "--set", "num_envs_per_env_runner:2",
                      "rollout_fragment_length:100", "train_batch_size_per_learner:200",
                      "minibatch_size:100", "num_epochs:1", "eval_episodes:1", "--eval-episodes",
                      "1", "-f", str(tmp_path / "logs"), "--out", str(out), "--verbose", "0",
@@ -276,5 +277,5 @@ def test_sweep_rllib_and_failed_trials_are_listed(ray_local, tmp_path):
     data = json.loads(out.with_suffix(".json").read_text())
     ok = [t for t in data["trials"] if "error" not in t]
     bad = [t for t in data["trials"] if "error" in t]
-    assert rc == 1 and len(ok) == 1 and len(bad) == 1  # a negative lr fails: listed, not dropped
+    assert rc == 1 and len(ok) == 1 and len(bad) == 1  # the bad activation: listed, not dropped
     assert data["configs"][1]["failed"] == [0] and data["configs"][1]["finished"] == 0
