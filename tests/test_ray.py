@@ -23,6 +23,7 @@ ray_group = pytest.mark.xdist_group("ray")
 
 
 # ------------------------------------------------------------ no Ray needed
+@ray_group  # first in the group: before this worker starts Ray (sys.modules is patched)
 def test_require_ray_gives_the_install_hint(monkeypatch):
     for mod in [m for m in sys.modules if m == "ray" or m.startswith("ray.")]:
         monkeypatch.delitem(sys.modules, mod)
