@@ -446,9 +446,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", metavar="PREFIX", default=None, help="write PREFIX.json and PREFIX.md")
     ap.add_argument("--env-kwargs", nargs="*", default=None, metavar="KEY:VALUE",
                     help="env kwargs (RL runs bring their own from config.yml)")  # fmt: skip
-    ap.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
-                    help="run the episodes as Ray tasks: local (default), auto or "
-                    "ray://host:10001")  # fmt: skip
+    ap.add_argument("--ray", default=None, metavar="ADDRESS",
+                    help="run the episodes as Ray tasks on a cluster: auto, "
+                    "ray://host:10001, or local (start a local instance)")  # fmt: skip
     ap.add_argument("--max-retries", type=int, default=2,
                     help="retries of a failed Ray task before the run fails")  # fmt: skip
     args = ap.parse_args(argv)

@@ -1315,9 +1315,9 @@ def add_identify_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--extensions", default=None, metavar="LIST",
                    help="comma-separated extensions to try (default: all available: "
                    + ", ".join(available_extensions()) + ")")  # fmt: skip
-    p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
-                   help="fan the experiments out as Ray tasks: local (default), auto or "
-                   "ray://host:10001 (pip install 'crane-env[ray]')")  # fmt: skip
+    p.add_argument("--ray", default=None, metavar="ADDRESS",
+                   help="fan the experiments out as Ray tasks on a cluster: auto, "
+                   "ray://host:10001, or local (pip install 'crane-env[ray]')")  # fmt: skip
     p.add_argument("--max-retries", type=int, default=2,
                    help="retries of a failed Ray task before the diagnosis fails")
     p.set_defaults(func=identify_main)

@@ -33,7 +33,7 @@ def test_require_ray_gives_the_install_hint(monkeypatch):
     from agents import evaluate
 
     # the command lines turn it into one line and exit status 2
-    assert evaluate.main(["--policies", "trapezoid", "--episodes", "1", "--ray"]) == 2
+    assert evaluate.main(["--policies", "trapezoid", "--episodes", "1", "--ray", "local"]) == 2
     from crane_env import cli
 
     assert cli.main(["identify", "nowhere", "--ray", "auto"]) == 2
@@ -104,6 +104,17 @@ def _flaky(marker_dir: str, x: int) -> int:
     return x * x
 
 
+def _crash_once(marker_dir: str, x: int) -> int:
+    """The worker process dies (no exception) the first time; the retry succeeds."""
+    import os
+
+    marker = Path(marker_dir) / "crashed"
+    if not marker.exists():
+        marker.touch()
+        os._exit(1)
+    return x + 1
+
+
 def _always_fails(x: int) -> int:
     if x == 1:
         raise RuntimeError("injected permanent failure")
@@ -120,6 +131,9 @@ def test_ray_map_retries_and_reports(ray_local, tmp_path):
     assert e.value.index == 1 and "injected permanent failure" in str(e.value)
     with pytest.raises(_ray.RayTaskFailed):  # no retries: the first failure is reported
         _ray.ray_map(_flaky, [2], shared=str(tmp_path / "none"), max_retries=0)
+    (tmp_path / "c").mkdir()
+    assert _ray.ray_map(_crash_once, [5], shared=str(tmp_path / "c"), max_retries=1) == [6]
+    assert (tmp_path / "c" / "crashed").exists()  # a dead worker's task was retried too
 
 
 class FlakyPolicy:
@@ -165,7 +179,7 @@ def test_evaluate_on_ray_equals_serial(ray_local, tmp_path):
     # the command line: same JSON as the serial command
     out = tmp_path / "ev"
     assert evaluate.main(["--policies", "trapezoid", "--episodes", "2", "--seed", "321",
-                          "--ranges", "held_out", "--ray", "--out", str(out)]) == 0  # fmt: skip
+                          "--ranges", "held_out", "--ray", "local", "--out", str(out)]) == 0
     assert json.loads((out.with_suffix(".json")).read_text()) == serial
 
 
@@ -225,6 +239,10 @@ def test_rllib_run_folder_evaluate_and_resume(ray_local, tmp_path, capsys):
                           "--ranges", "held_out", "--json"]) == 0  # fmt: skip
     recs = json.loads(capsys.readouterr().out)
     assert recs[0]["policy"] == "ppo_rllib:CraneSwayDamping-v0_0" and recs[0]["episodes"] == 1
+    # the RLlib policy travels to Ray workers too: same records
+    fanned, _ = evaluate.evaluate([pol], DAMPING, episodes=1, ranges=("held_out",),
+                                  env_kwargs=pol.env_kwargs, ray_address="auto")  # fmt: skip
+    assert fanned == recs
     # --resume continues from the last checkpoint (sampling in the driver this time)
     assert train.main(_tiny_rllib(tmp_path, 600, "--resume", "--num-env-runners", "0",
                                   "--no-final-eval")) == 0  # fmt: skip
