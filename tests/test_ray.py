@@ -86,7 +86,7 @@ def test_train_rejects_ray_options_for_sb3(tmp_path, capsys):
 @pytest.fixture(scope="module")
 def ray_local():
     """A local Ray instance with 2 CPUs for this module's tests."""
-    ray = pytest.importorskip("ray")
+    import ray  # installed for the tests (requirements/test.txt): a missing Ray fails here
     if not ray.is_initialized():
         ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     # test-only classes and functions travel to the workers by value
