@@ -184,7 +184,7 @@ def test_evaluate_on_ray_equals_serial(ray_local, tmp_path):
 
 
 @ray_group
-def test_identify_on_ray_equals_serial(ray_local, tmp_path):
+def test_identify_on_ray_equals_serial(ray_local, tmp_path, monkeypatch):
     from test_identify import hidden_campaign
 
     from crane_env import cli
@@ -193,12 +193,20 @@ def test_identify_on_ray_equals_serial(ray_local, tmp_path):
     camp = tmp_path / "campaign"
     hidden_campaign(camp, 3, ("drive_lag",))
     serial = identify(camp)
-    fanned = identify(camp, ray_address="auto")
-    assert json.dumps(fanned.report, sort_keys=True) == json.dumps(serial.report, sort_keys=True)
     assert [f["effect"] for f in serial.report["findings"]] == ["drive_lag"]
-    out = tmp_path / "report.json"
+    stages = []
+    real_map = _ray.ray_map
+
+    def counting_map(fn, items, **kw):
+        stages.append(kw["what"])
+        return real_map(fn, items, **kw)
+
+    monkeypatch.setattr(_ray, "ray_map", counting_map)
+    out = tmp_path / "report.json"  # the command line, fanned out on the running instance
     assert cli.main(["identify", str(camp), "--ray", "auto", "--json", str(out)]) == 0
-    assert json.loads(out.read_text()) == json.loads(json.dumps(serial.report))
+    assert {"estimate", "build_terms", "replay", "fit"} <= set(stages)
+    fanned = json.loads(out.read_text())
+    assert json.dumps(fanned, sort_keys=True) == json.dumps(serial.report, sort_keys=True)
 
 
 def _tiny_rllib(tmp_path: Path, steps: int, *extra: str) -> list[str]:
