@@ -245,7 +245,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--env", default=DEFAULT_ENV, help="registered env id")
     ap.add_argument("-n", "--n-timesteps", type=int, default=None, help="override the yml value")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--n-envs", type=int, default=None, help="parallel cranes (one compiled call)")
+    ap.add_argument("--n-envs", type=int, default=None,
+                    help="parallel cranes (SB3: one compiled call; rllib: envs per env runner)")
     ap.add_argument("-f", "--log-folder", default="logs")
     ap.add_argument("--env-kwargs", nargs="*", default=None, metavar="KEY:VALUE")
     ap.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
