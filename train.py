@@ -7,7 +7,11 @@ python train.py --resume             # continue an interrupted run
 
 import sys
 
-from agents.train import main  # imports agents first: single-threaded BLAS, see agents/__init__
+import agents
+
+agents.single_threaded_blas()  # before numpy loads: small Riccati solves (agents/__init__.py)
+
+from agents.train import main  # noqa: E402
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -10,7 +10,7 @@ drive effort and success rate, as mean and worst case.
 
     python -m agents.evaluate --pretrained                   # shipped policy vs all baselines
     python -m agents.evaluate --run logs/ppo/CraneTransport-v0_0 --json
-    python -m agents.evaluate --policies trapezoid zv-modal lqr --episodes 20 --plots plots/
+    python -m agents.evaluate --policies trapezoid ZV-modal LQR --episodes 20 --plots plots/
     python -m agents.evaluate --pretrained --policies LQR --compare LQR  # paired differences
     python -m agents.evaluate --run logs/ppo_rllib/CraneTransport-v0_0 --ray auto   # Ray tasks
 
@@ -29,7 +29,12 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
+if __name__ == "__main__":  # the command line: one BLAS thread, set before numpy loads
+    from agents import single_threaded_blas
+
+    single_threaded_blas()
+
+import numpy as np  # noqa: E402
 
 from agents.policy import EpisodeContext, context_from_env
 from crane_env._ray import RayTaskFailed
@@ -545,6 +550,15 @@ def main(argv: list[str] | None = None) -> int:
         from agents.train import parse_env_kwargs
 
         env_kwargs.update(parse_env_kwargs(args.env_kwargs))
+        names_seen = [p.name for p in pols]
+        dup = sorted({n for n in names_seen if names_seen.count(n) > 1})
+        if dup:
+            raise ValueError(f"two policies share the name(s) {dup}: results would mix")
+        if args.compare is not None and args.json and not args.out:
+            raise ValueError(
+                "--compare with --json: stdout keeps the list of records; add --out PREFIX "
+                "to get the comparison as PREFIX.compare.json"
+            )
         if args.compare is not None and args.compare not in [p.name for p in pols]:
             raise ValueError(
                 f"--compare: {args.compare!r} is not among the policies "

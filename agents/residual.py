@@ -28,6 +28,7 @@ run the same closed loop.
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -52,7 +53,7 @@ class ResidualSpec:
     """
 
     base: str = "LQR"
-    scale: float = 0.3
+    scale: float = 0.5
 
     def __post_init__(self) -> None:
         if self.base not in RESIDUAL_BASES:
@@ -60,8 +61,10 @@ class ResidualSpec:
                 f"residual.base: unknown base controller {self.base!r}; known: "
                 f"{list(RESIDUAL_BASES)}"
             )
-        if not (isinstance(self.scale, (int, float)) and 0.0 < float(self.scale) <= 2.0):
+        ok = isinstance(self.scale, numbers.Real) and not isinstance(self.scale, bool)
+        if not (ok and 0.0 < float(self.scale) <= 2.0):
             raise ValueError(f"residual.scale must be a number in (0, 2], got {self.scale!r}")
+        object.__setattr__(self, "scale", float(self.scale))
 
     @classmethod
     def from_config(cls, spec: Any) -> ResidualSpec | None:
@@ -73,6 +76,9 @@ class ResidualSpec:
         unknown = set(spec) - {"base", "scale"}
         if unknown:
             raise ValueError(f"residual: unknown key(s) {sorted(unknown)}; expected base, scale")
+        missing = {"base", "scale"} - set(spec)
+        if missing:
+            raise ValueError(f"residual: missing key(s) {sorted(missing)}; expected base, scale")
         return cls(**spec)
 
     def to_config(self) -> dict[str, Any]:
@@ -143,6 +149,7 @@ def ResidualVecEnv(venv, spec: ResidualSpec):  # noqa: N802 - class factory (SB3
 
         def reset(self):
             obs = self.venv.reset()
+            self.reset_infos = self.venv.reset_infos
             out = []
             for i, c in enumerate(self.controllers):
                 c.reset(self._context(i))
@@ -169,6 +176,7 @@ def ResidualVecEnv(venv, spec: ResidualSpec):  # noqa: N802 - class factory (SB3
                     out.append(c.observe(obs[i], self.venv.reset_infos[i]))
                 else:
                     out.append(c.observe(obs[i], infos[i]))
+            self.reset_infos = self.venv.reset_infos
             return np.stack(out), rew, done, infos
 
     return _Residual()

@@ -328,6 +328,12 @@ def train_rllib(args: argparse.Namespace, argv: list[str]) -> Path:
             "save_freq": int(take("save_freq", args.save_freq, 20_000)),
             **hp,
         }  # fmt: skip
+        sb3_only = sorted({"residual", "policy_kwargs", "policy"} & set(config))
+        if sb3_only:
+            raise ValueError(
+                f"--engine rllib: {sb3_only} are stable-baselines3 settings (residual agents "
+                "and policy_kwargs are SB3 only); remove them or use --engine sb3"
+            )
     if args.resume:  # as with SB3: the recorded config, with a new total or runner count
         if args.n_timesteps is not None:
             config["n_timesteps"] = int(args.n_timesteps)

@@ -189,3 +189,20 @@ def test_paired_comparison_known_answer():
     assert "| agent | train | -6.7 +- 8.8 |" in comparison_table([row])
     with pytest.raises(ValueError, match="not among"):
         paired_comparison(traces, "PID")
+
+
+def test_evaluate_cli_compare(tmp_path, capsys):
+    from agents import evaluate
+
+    out = str(tmp_path / "ev")
+    args = ["--policies", "trapezoid", "LQR", "--episodes", "1", "--ranges", "train"]
+    assert evaluate.main([*args, "--compare", "LQR", "--out", out]) == 0
+    assert "Paired against LQR" in capsys.readouterr().out
+    (row,) = json.loads((tmp_path / "ev.compare.json").read_text())
+    assert row["policy"] == "trapezoid" and row["reference"] == "LQR"
+    assert row["d_residual_sway_m"] > 0  # the bare trapezoid leaves more sway
+    assert evaluate.main([*args, "--compare", "PID"]) == 2
+    assert evaluate.main([*args, "--compare", "LQR", "--json"]) == 2  # needs --out
+    dup = ["--policies", "LQR", "LQR", "--episodes", "1", "--ranges", "train"]
+    assert evaluate.main(dup) == 2  # duplicate names
+    assert "share the name" in capsys.readouterr().err

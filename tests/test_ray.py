@@ -80,6 +80,12 @@ def test_train_rejects_ray_options_for_sb3(tmp_path, capsys):
     assert train.main(["--address", "auto", "-f", str(tmp_path)]) == 2
     assert "--engine rllib" in capsys.readouterr().err
     assert train.main(["--engine", "rllib", "--algo", "sac", "-f", str(tmp_path)]) == 2
+    capsys.readouterr()
+    # residual agents are SB3 only: a clear error, no run folder config written
+    args = ["--engine", "rllib", "-f", str(tmp_path), "--set", "residual.base:LQR"]
+    assert train.main(args) == 2
+    assert "stable-baselines3 settings" in capsys.readouterr().err
+    assert not list(tmp_path.rglob("config.yml"))
 
 
 # --------------------------------------------------------------- with Ray

@@ -122,9 +122,9 @@ def test_autoreset_redesigns_the_base_controller():
 @pytest.mark.parametrize(
     "spec, match",
     [
-        ({"base": "PID"}, "unknown base"),
-        ({"scale": 0.0}, r"scale must be a number in \(0, 2\]"),
-        ({"scale": "big"}, "scale must be"),
+        ({"base": "PID", "scale": 0.5}, "unknown base"),
+        ({"base": "LQR", "scale": 0.0}, r"scale must be a number in \(0, 2\]"),
+        ({"base": "LQR", "scale": "big"}, "scale must be"),
         ({"bse": "LQR"}, "unknown key"),
         ([1, 2], "expected a mapping"),
     ],
@@ -138,3 +138,39 @@ def test_residual_spec_round_trip():
     assert ResidualSpec.from_config(None) is None
     s = ResidualSpec.from_config({"base": "LQR", "scale": 0.25})
     assert ResidualSpec.from_config(s.to_config()) == s
+
+
+def test_residual_spec_number_checks():
+    assert ResidualSpec(scale=np.float32(0.25)).scale == 0.25
+    with pytest.raises(ValueError, match="scale must be"):
+        ResidualSpec(scale=True)
+    with pytest.raises(ValueError, match="missing key"):
+        ResidualSpec.from_config({"base": "LQR"})
+
+
+def test_lqr_applied_needs_an_act_first():
+    env = gym.make(ENV)
+    env.reset(seed=0)
+    pol = make_baseline("LQR")
+    pol.reset(context_from_env(env))
+    with pytest.raises(RuntimeError, match="preceding act"):
+        pol.applied(np.zeros(3))
+
+
+def test_wrapper_forwards_reset_infos():
+    venv = ResidualVecEnv(make_sb3_vec_env(ENV, n_envs=2, seed=1), ResidualSpec())
+    venv.reset()
+    assert len(venv.reset_infos) == 2 and "target" in venv.reset_infos[0]
+
+
+def test_shipped_transport_agent_is_a_residual_on_the_lqr():
+    """The shipped policy loads as a residual agent and arrives in a documented episode."""
+    from agents.evaluate import PRETRAINED, SB3Policy, run_episode
+
+    pol = SB3Policy(PRETRAINED / "CraneTransport-v0")
+    assert pol.residual is not None and pol.residual.spec == ResidualSpec("LQR", 0.5)
+    env = gym.make(ENV, **pol.env_kwargs)
+    n_obs = env.observation_space.shape[0] + 3
+    assert pol.obs_rms.mean.shape == (n_obs,)
+    res = run_episode(env, pol, seed=1000)  # the first episode of docs/evaluation/transport
+    assert res.success and res.residual_sway_m < 0.1

@@ -258,6 +258,7 @@ class LQRPolicy:
         self.ref_err = err
         self.ref_vel = vel
         self.eta = np.zeros(4)  # predicted pendulum modal state [eta_s, deta_s, eta_r, deta_r]
+        self._post = None  # (posterior eta, Ao, Bo) of the last act(), for applied()
         self._k = 0
 
     # ------------------------------------------------------------------- act
@@ -309,6 +310,8 @@ class LQRPolicy:
         of :mod:`agents.residual`): the filter must predict with the drive
         accelerations the crane received, not with the ones the LQR proposed.
         """
+        if self._post is None:
+            raise RuntimeError("LQRPolicy.applied() needs a preceding act() in this episode")
         eta, Ao, Bo = self._post
         a = np.clip(np.asarray(action, float), -1.0, 1.0)
         self.eta = Ao @ eta + Bo @ (a * self._a_max)
