@@ -25,7 +25,6 @@ import json
 import math
 import os
 import sys
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -37,6 +36,7 @@ if __name__ == "__main__":  # the command line: one BLAS thread, set before nump
 import numpy as np  # noqa: E402
 
 from agents.policy import EpisodeContext, context_from_env
+from crane_env._io import atomic_write_text
 from crane_env._ray import RayTaskFailed
 
 RANGES = ("train", "held_out")
@@ -477,12 +477,6 @@ def plots(traces: dict, records: list[dict], folder: str | os.PathLike) -> list[
     return written
 
 
-def _atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
 
 
 def build_policies(names: list[str], runs: list[str], pretrained: bool, env_id: str) -> list:
@@ -582,10 +576,10 @@ def main(argv: list[str] | None = None) -> int:
     text = json.dumps(records, indent=2, allow_nan=False)
     print(text if args.json else table)
     if args.out:
-        _atomic(Path(args.out + ".json"), text + "\n")
-        _atomic(Path(args.out + ".md"), table + "\n")
+        atomic_write_text(Path(args.out + ".json"), text + "\n")
+        atomic_write_text(Path(args.out + ".md"), table + "\n")
         if paired:
-            _atomic(
+            atomic_write_text(
                 Path(args.out + ".compare.json"),
                 json.dumps(paired, indent=2, allow_nan=False) + "\n",
             )

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from crane_env._io import replace_dir
 from crane_env._ray import connect, require_ray
 
 ENV_NAME = "crane_env_rllib"  # RLlib registry name of the env creator
@@ -131,14 +132,7 @@ def save_policy(algo, target: Path) -> None:
         stats = filter_stats(algo)
         if stats is not None:
             np.savez(tmp / FILTER_FILE, **stats)
-        if target.exists():
-            old = target.with_name(f".{target.name}-old")
-            shutil.rmtree(old, ignore_errors=True)
-            os.replace(target, old)
-            os.replace(tmp, target)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, target)
+        replace_dir(tmp, target)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -34,6 +34,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from crane_env._io import atomic_write_text
+
 HYPERPARAMS = Path(__file__).with_name("hyperparams")
 ALGOS = ("ppo", "sac", "td3")
 ENGINES = ("sb3", "rllib")
@@ -128,11 +130,7 @@ def run_folder(log_folder: str, algo: str, env_id: str, seed: int, resume: bool 
 
 
 def _atomic_write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
+    atomic_write_text(path, text)
 
 
 def make_env(

@@ -43,6 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
+from crane_env._io import replace_dir
 from crane_env.parameters import CraneParameters, OperatingPoint
 
 CAMPAIGN_FILE = "campaign.toml"
@@ -638,13 +639,7 @@ def write_campaign(
                 raise ValueError(f"experiment {e.id!r}: missing required column(s) {missing}")
             write_csv(tmp / rel, cols, np.column_stack([e.data[c] for c in cols]))
         (tmp / CAMPAIGN_FILE).write_text(campaign_toml(campaign, ref), encoding="utf-8")
-        if target.exists():
-            old = target.with_name(f".{target.name}.old-{os.getpid()}")
-            os.replace(target, old)
-            os.replace(tmp, target)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, target)
+        replace_dir(tmp, target)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -239,3 +239,21 @@ def test_unknown_column_and_missing_file(vc, tmp_path):
     (d / e.file).unlink()
     with pytest.raises(CampaignError, match="data file .* not found"):
         read_campaign(d)
+
+
+def test_atomic_io_helpers(tmp_path):
+    """Writes replace whole files and folders; a failed write leaves the old version."""
+    from crane_env._io import atomic_write_text, replace_dir
+
+    p = tmp_path / "a" / "out.txt"
+    atomic_write_text(p, "one")
+    atomic_write_text(p, "two")
+    assert p.read_text() == "two" and [q.name for q in p.parent.iterdir()] == ["out.txt"]
+    target = tmp_path / "folder"
+    for version in ("old", "new"):
+        tmp = tmp_path / f".folder-{version}"
+        tmp.mkdir()
+        (tmp / "v.txt").write_text(version)
+        replace_dir(tmp, target)
+        assert (target / "v.txt").read_text() == version and not tmp.exists()
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["a", "folder"]  # nothing left aside
