@@ -44,10 +44,11 @@ def _repeat_rhs(variant, x, a, p, D, n):
     B = np.empty((10, 3))
     k = np.empty(10)
     out = np.empty(10)
+    frozen = np.zeros(10, dtype=np.bool_)
     acc = 0.0
     for i in range(n):
         x[0] += 1e-12 * (i & 1)  # keep the loop from being hoisted
-        _k.accel_m(variant, x[:13], x[13:], a, p, D, M, B, k, out)
+        _k.accel_m(variant, x[:13], x[13:], a, p, D, frozen, M, B, k, out)
         acc += out[6]
     return acc
 

@@ -87,7 +87,8 @@ def _function(
 def generate_variant(kinematics: str) -> str:
     """Source of all kernels of one kinematics variant."""
     d = der.derive(kinematics)
-    nm, nq = der.N_M, der.N_Q
+    mi, ai = d.m_idx, d.a_idx
+    nm, nq = len(mi), len(d.q)
     qin = [(d.q, "q"), (d.qd, "qd"), (d.p, "p")]
     sfx = f"_{kinematics}"
     out = []
@@ -95,19 +96,20 @@ def generate_variant(kinematics: str) -> str:
     targets = []
     for i in range(nm):
         for j in range(i, nm):
-            targets.append((f"M[{i}, {j}]", d.M_full[i, j]))
+            targets.append((f"M[{i}, {j}]", d.M_full[mi[i], mi[j]]))
     for i in range(nm):
-        for j in range(nm, nq):
-            targets.append((f"B[{i}, {j - nm}]", -d.M_full[i, j]))
+        for j, a in enumerate(ai):
+            targets.append((f"B[{i}, {j}]", -d.M_full[mi[i], a]))
     for i in range(nm):
-        targets.append((f"k[{i}]", d.k_full[i]))
+        targets.append((f"k[{i}]", d.k_full[mi[i]]))
     sym = [f"    M[{j}, {i}] = M[{i}, {j}]" for i in range(nm) for j in range(i + 1, nm)]
     src = _function(
         "rhs_terms" + sfx,
         ["q", "qd", "p", "M", "B", "k"],
         qin,
         targets,
-        "M(q) (10x10), B_u(q) (10x3), k(q, q_dot) (10) of eq. (37). Outputs written in place.",
+        f"M(q) ({nm}x{nm}), B_u(q) ({nm}x3), k(q, q_dot) ({nm}) of eq. (37) over q_m "
+        f"(q indices {mi}). Outputs written in place.",
     )
     out.append(src + "\n".join(sym) + "\n")
     # all 13 rows: drive forces, energy balance
@@ -119,7 +121,7 @@ def generate_variant(kinematics: str) -> str:
         ["q", "qd", "p", "Mf", "kf"],
         qin,
         targets,
-        "Full 13x13 mass matrix and 13-bias vector over q = [q_m, q_a].",
+        f"Full {nq}x{nq} mass matrix and {nq}-bias vector over q (kernel order).",
     )
     out.append(src + "\n".join(sym) + "\n")
     out.append(
@@ -132,7 +134,7 @@ def generate_variant(kinematics: str) -> str:
             returns="T, U",
         )
     )
-    targets = [(f"f[{i}]", d.k_full[i].subs(dict.fromkeys(d.qd, 0))) for i in range(nm)]
+    targets = [(f"f[{i}]", d.k_full[mi[i]].subs(dict.fromkeys(d.qd, 0))) for i in range(nm)]
     targets += [(f"K[{i}, {j}]", d.K_static[i, j]) for i in range(nm) for j in range(nq)]
     out.append(
         _function(
@@ -140,7 +142,8 @@ def generate_variant(kinematics: str) -> str:
             ["q", "p", "f", "K"],
             [(d.q, "q"), (d.p, "p")],
             targets,
-            "Static force dU/dq_m (10) and stiffness K = d(dU/dq_m)/dq (10x13), eqs. (38)-(39).",
+            f"Static force dU/dq_m ({nm}) and stiffness K = d(dU/dq_m)/dq ({nm}x{nq}), "
+            "eqs. (38)-(39).",
         )
     )
     targets = [(f"X[{i}, {j}]", d.points[i, j]) for i in range(3) for j in range(d.points.shape[1])]
@@ -190,7 +193,7 @@ def generate() -> str:
         f"POINT_NAMES = {der.POINT_NAMES!r}",
         "",
     ]
-    body = [generate_variant(k) for k in der.KINEMATICS]
+    body = [generate_variant(k) for k in der.VARIANTS]
     # one dispatcher over the variants: numba caches functions that take plain integers,
     # not ones that take other compiled functions as arguments
     lines = []
@@ -202,13 +205,14 @@ def generate() -> str:
         lines += [
             "@njit(cache=True, nogil=True)",
             f"def {name}(variant, {args}):",
-            f'    """{name}_<variant> by index into KINEMATICS."""',
+            f'    """{name}_<variant> by index into VARIANTS."""',
         ]
-        for i, kin in enumerate(der.KINEMATICS):
+        for i, kin in enumerate(der.VARIANTS):
             kw = "if" if i == 0 else "elif"
             lines += [f"    {kw} variant == {i}:", f"        {name}_{kin}({args})"]
         lines += ["", ""]
     head.insert(-1, f"KINEMATICS = {der.KINEMATICS!r}")
+    head.insert(-1, f"VARIANTS = {der.VARIANTS!r}")
     tail = "\n".join(lines).rstrip() + "\n"
     return "\n".join(head) + "\n\n" + "\n\n".join(body) + "\n\n" + tail
 

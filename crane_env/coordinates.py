@@ -37,5 +37,40 @@ PARAM_NAMES = (
 N_P = len(PARAM_NAMES)
 
 KINEMATICS = ("paper", "consistent")
+
+# --- the extended variant (issue 6: extensions that add degrees of freedom) ---
+#: Extra mechanical coordinates of the ``"extended"`` variant, appended to q_m.
+EXT_Q_M_NAMES = (
+    "rope_stretch",  # axial stretch of the hoist rope, hook below its rigid-rope position [m]
+    "delta_s",  # slewing-gear twist: platform angle = gamma + delta_s [rad]
+    "q_w1",  # jib vertical bending, Ritz coordinate (tip deflection of Psi_1, upwards) [m]
+)
+#: Extra parameters of the ``"extended"`` variant, appended to PARAM_NAMES.
+EXT_PARAM_NAMES = (
+    "ea_n2",  # n_falls^2 EA_fall: rope stiffness k(l) = ea_n2 / (n_falls l + l_r0) [N]
+    "n_falls",  # number of falls of the reeving [-]
+    "l_r0",  # rope length outside the falls (drum to trolley) [m]
+    "c_s",  # torsional stiffness of the slewing gear [N m/rad]
+    "kw11",  # E I_yy,j int Psi_1''^2 dx: vertical jib bending stiffness [N/m]
+)
+#: Kernel variants: the two kinematics of the base model (10 mechanical DOFs) and the
+#: extended variant (paper kinematics + EXT_Q_M_NAMES, 13 mechanical DOFs).
+VARIANTS = KINEMATICS + ("extended",)
+#: Kinematics of the extended variant's base part.
+EXTENDED_KINEMATICS = "paper"
+
+
+def variant_names(variant: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(q names in kernel order, parameter names) of a variant.
+
+    Kernel order of q: ``[q_m (10), q_a (3), extra q_m (0 or 3)]``; the state of
+    every variant starts with the base layout ``[q_m, q_a, q_m_dot, q_a_dot]`` (26)
+    and the extended one appends ``[q_ext (3), q_ext_dot (3)]``.
+    """
+    if variant == "extended":
+        return Q_NAMES + EXT_Q_M_NAMES, PARAM_NAMES + EXT_PARAM_NAMES
+    if variant in KINEMATICS:
+        return Q_NAMES, PARAM_NAMES
+    raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
 #: Points whose positions the ``points`` kernel returns.
 POINT_NAMES = ("tower_top", "jib_root", "jib_tip", "trolley", "hook", "payload")

@@ -35,6 +35,33 @@ the actuated rows ``q_a``::
     M_full(q) q_ddot + k_full(q, q_dot) = Q,   M = M_full[m, m],
     B_u = -M_full[m, a],   k = k_full[m],   drive forces Q_a = M_full[a, :] q_ddot + k_full[a]
 
+Extended variant (``derive("extended")``, issue 6)
+--------------------------------------------------
+Paper kinematics plus three mechanical coordinates appended after q_a
+(kernel order ``q = [q_m (10), q_a (3), rope_stretch, delta_s, q_w1]``):
+
+* ``rope_stretch`` s [m]: the hook hangs at ``r_tr - R_y(phi_y) R_x(phi_x) [0, 0, l + s]``
+  (eq. 11 with an elastic rope), elastic energy ``k(l) s^2 / 2`` with the reeving
+  stiffness ``k(l) = n^2 EA / (n l + l_r0)``: n falls of length l share one
+  continuous rope over frictionless sheaves (tension T in every fall, hook load
+  n T); a hook displacement s lengthens the rope by n s, so ``T = EA n s / L``
+  with ``L = n l + l_r0`` the whole elastic rope length (l_r0: the run from the
+  drum to the trolley). For ``l_r0 = 0`` this is ``k = n EA / l`` (n springs
+  EA / l in parallel). See e.g. Feyrer, *Wire Ropes* (Springer, 2015), ch. 3
+  (rope drives) for the reeving relations. Rope mass is neglected.
+* ``delta_s`` [rad]: twist of the slewing gear between the prescribed drive
+  angle gamma and the platform, which turns at ``gamma_dot + delta_s_dot``:
+  every ``gamma_dot e_z x`` of eq. (4) and every ``R_b^T e_z gamma_dot`` of the
+  angular velocities uses that sum, and ``J[:, delta_s] = J[:, gamma]``;
+  elastic energy ``c_s delta_s^2 / 2``. Positions stay in the platform frame;
+  the ``points`` kernel turns them by ``delta_s`` into the drive frame R(gamma).
+* ``q_w1`` [m]: vertical jib bending ``w(x, t) = Psi_1(x) q_w1`` along the jib's
+  own z axis (the slewing shape Psi_1 of eq. (32), clamped at the root relative
+  to the guyed rigid rotation beta), so the jib points become
+  ``d0 + x d1 + Psi_1 (q_v1 e_y + q_w1 e_z) + Psi_2 q_v2 e_y`` (R_j axes): the
+  mass moments I_kl of eq. (23) are unchanged; elastic energy ``kw11 q_w1^2 / 2``
+  with ``kw11 = E I_yy,j int Psi_1''^2 dx`` (eq. 26 in the vertical plane).
+
 Kinematics variants (``kinematics=``)
 -------------------------------------
 ``"paper"`` (default): eq. (2) literally: jib attitude
@@ -53,6 +80,11 @@ from dataclasses import dataclass
 import sympy as sp
 
 from crane_env.coordinates import (  # noqa: F401  (re-exported)
+    EXT_PARAM_NAMES,
+    EXT_Q_M_NAMES,
+    EXTENDED_KINEMATICS,
+    VARIANTS,
+    variant_names,
     KINEMATICS,
     N_A,
     N_M,
@@ -112,16 +144,18 @@ class Derivation:
     q: list[sp.Symbol]
     qd: list[sp.Symbol]
     p: list[sp.Symbol]
-    M_full: sp.Matrix  # 13 x 13 mass matrix
-    k_full: sp.Matrix  # 13 bias vector (velocity terms, gravity, elasticity)
+    M_full: sp.Matrix  # 13 x 13 (extended: 16 x 16) mass matrix, kernel order of q
+    k_full: sp.Matrix  # 13 (16) bias vector (velocity terms, gravity, elasticity)
     T: sp.Expr  # kinetic energy [J]
     U: sp.Expr  # potential energy (gravity + elastic) [J]
-    K_static: sp.Matrix  # d(dU/dq_m)/dq, 10 x 13: the stiffness of eq. (39)
+    K_static: sp.Matrix  # d(dU/dq_m)/dq, 10 x 13 (13 x 16): the stiffness of eq. (39)
     points: sp.Matrix  # Newtonian positions of named points, 3 x n (before R_z(gamma))
     point_names: tuple[str, ...]
     qdd: list[sp.Symbol]  # accelerations (inputs of the sensor model)
     sensor_pos: list[sp.Symbol]  # [s_jib along the jib from its root, s_tower from the foot] [m]
     sensors: sp.Matrix  # 12: jib gyro (3), jib specific force (3), tower gyro (3), tower force (3)
+    m_idx: list[int]  # indices of q_m in q (kernel order), [0..9] or [0..9, 13, 14, 15]
+    a_idx: list[int]  # indices of q_a in q: [10, 11, 12]
 
 
 def derive(kinematics: str = "paper") -> Derivation:
@@ -130,17 +164,27 @@ def derive(kinematics: str = "paper") -> Derivation:
     Parameters
     ----------
     kinematics
-        ``"paper"`` (eq. (2) literally, default) or ``"consistent"``; see module docstring.
+        A variant of :data:`VARIANTS`: ``"paper"`` (eq. (2) literally, default),
+        ``"consistent"``, or ``"extended"`` (paper kinematics + rope stretch,
+        slewing-gear twist and vertical jib bending); see module docstring.
     """
-    if kinematics not in KINEMATICS:
-        raise ValueError(f"kinematics must be one of {KINEMATICS}, got {kinematics!r}")
-    q = list(sp.symbols(Q_NAMES, real=True))
-    qd = list(sp.symbols([n + "_d" for n in Q_NAMES], real=True))
-    p = list(sp.symbols(PARAM_NAMES, real=True))
-    P = dict(zip(PARAM_NAMES, p, strict=True))
-    nu_z, nu_y, nu_x, beta, q1, q2, phx, phy, psx, psy, gamma, x_tr, rope = q
+    if kinematics not in VARIANTS:
+        raise ValueError(f"kinematics must be one of {VARIANTS}, got {kinematics!r}")
+    ext = kinematics == "extended"
+    q_names, p_names = variant_names(kinematics)
+    if ext:
+        kinematics = EXTENDED_KINEMATICS
+    nq_all = len(q_names)
+    q = list(sp.symbols(q_names, real=True))
+    qd = list(sp.symbols([n + "_d" for n in q_names], real=True))
+    p = list(sp.symbols(p_names, real=True))
+    P = dict(zip(p_names, p, strict=True))
+    nu_z, nu_y, nu_x, beta, q1, q2, phx, phy, psx, psy, gamma, x_tr, rope = q[:N_Q]
+    zero = sp.Integer(0)
+    stretch, delta, qw = q[N_Q:] if ext else (zero, zero, zero)
     rates = dict(zip(q, qd, strict=True))
-    gamma_d = qd[10]
+    gamma_d = qd[10] + (qd[N_Q + 1] if ext else 0)  # platform rate [rad/s]
+    slew_cols = (10, N_Q + 1) if ext else (10,)  # columns of gamma (and delta_s)
     ez = sp.Matrix([0, 0, 1])
     offset = sp.Matrix([P["r"], 0, 0])  # tower foot from the slewing axis, eq. (4)
     at, aj = P["alpha_t"], P["alpha_j"]
@@ -166,14 +210,16 @@ def derive(kinematics: str = "paper") -> Derivation:
     # jib points r_j(x) = d0 + x d1 + Psi_1(x) d2 + Psi_2(x) d3, eq. (10), (27)
     d_axis = R_j * sp.Matrix([1, 0, 0])
     d_lat = R_j * sp.Matrix([0, 1, 0])  # R_y(beta) e_y = e_y
-    d = [root, d_axis, q1 * d_lat, q2 * d_lat]
+    d_up = R_j * sp.Matrix([0, 0, 1])  # jib's own z axis (vertical plane), extended variant
+    d = [root, d_axis, q1 * d_lat + qw * d_up, q2 * d_lat]
     xi = x_tr / P["l_j"]
     psi1 = P["a11"] * xi**5 + P["a12"] * xi**4 + P["a13"] * xi**3 + P["a14"] * xi**2  # eq. (32)
     psi2 = (
         P["a21"] * xi**6 + P["a22"] * xi**5 + P["a23"] * xi**4 + P["a24"] * xi**3 + P["a25"] * xi**2
     )  # eq. (33)
-    r_tr = root + x_tr * d_axis + (psi1 * q1 + psi2 * q2) * d_lat  # trolley on the deformed jib
-    r_h = r_tr - chain_matrix([("y", phy), ("x", phx)]) * sp.Matrix([0, 0, rope])  # eq. (11)
+    # trolley on the deformed jib
+    r_tr = root + x_tr * d_axis + (psi1 * q1 + psi2 * q2) * d_lat + psi1 * qw * d_up
+    r_h = r_tr - chain_matrix([("y", phy), ("x", phx)]) * sp.Matrix([0, 0, rope + stretch])  # (11)
     r_pl = r_h - chain_matrix([("y", psy), ("x", psx)]) * sp.Matrix([0, 0, P["l_dp"]])  # (12)
     r_cw = sp.Matrix([-P["x_cw"], 0, P["z_cw"]])  # eq. (13)
 
@@ -183,13 +229,14 @@ def derive(kinematics: str = "paper") -> Derivation:
     def point_jac(r: sp.Matrix) -> tuple[sp.Matrix, sp.Matrix]:
         """Velocity Jacobian (Newtonian velocity in R axes) and bias acceleration."""
         J = r.jacobian(qv)
-        J[:, 10] = ez.cross(r + offset)  # slewing: gamma_dot e_z x (r + [r, 0, 0]), eq. (4)
+        for c in slew_cols:
+            J[:, c] = ez.cross(r + offset)  # slewing: gamma_dot e_z x (r + [r, 0, 0]), eq. (4)
         u = J * qdv
         a_bias = u.jacobian(qv) * qdv + gamma_d * ez.cross(u)
         return J, a_bias
 
-    M = sp.zeros(N_Q, N_Q)
-    k = sp.zeros(N_Q, 1)
+    M = sp.zeros(nq_all, nq_all)
+    k = sp.zeros(nq_all, 1)
     T = sp.Integer(0)
     U = sp.Integer(0)
     g = P["g"]
@@ -220,12 +267,13 @@ def derive(kinematics: str = "paper") -> Derivation:
     # d1..d3 are directions/deflections: their own "offset" is not there (only d0 is a point)
     for kk in (1, 2, 3):
         J = d[kk].jacobian(qv)
-        J[:, 10] = ez.cross(d[kk])
+        for c in slew_cols:
+            J[:, c] = ez.cross(d[kk])
         u = J * qdv
         jacs[kk] = (J, u.jacobian(qv) * qdv + gamma_d * ez.cross(u))
     for kk in range(4):
         Jk = jacs[kk][0]
-        PJ = sp.zeros(3, N_Q)
+        PJ = sp.zeros(3, nq_all)
         Pa = sp.zeros(3, 1)
         for ll in range(4):
             PJ += Imat[kk][ll] * jacs[ll][0]
@@ -254,20 +302,31 @@ def derive(kinematics: str = "paper") -> Derivation:
     U_el = (
         P["c_tz"] * nu_z**2 + P["c_ty"] * nu_y**2 + P["c_tx"] * nu_x**2 + P["c_jy"] * beta**2
     ) / 2 + (P["kv11"] * q1**2 + 2 * P["kv12"] * q1 * q2 + P["kv22"] * q2**2) / 2
+    if ext:
+        k_rope = P["ea_n2"] / (P["n_falls"] * rope + P["l_r0"])  # reeving, module docstring
+        U_el += (k_rope * stretch**2 + P["c_s"] * delta**2 + P["kw11"] * qw**2) / 2
     U += U_el
     grad_U = sp.Matrix([U]).jacobian(qv).T
     k += grad_U
-    K_static = grad_U[:N_M, :].jacobian(qv)
+    m_idx = list(range(N_M)) + list(range(N_Q, nq_all))
+    K_static = grad_U.extract(m_idx, [0]).jacobian(qv)
 
-    jib_tip = root + P["l_j"] * d_axis + (q1 * _psi_tip(P, 1) + q2 * _psi_tip(P, 2)) * d_lat
+    jib_tip = (
+        root
+        + P["l_j"] * d_axis
+        + (q1 * _psi_tip(P, 1) + q2 * _psi_tip(P, 2)) * d_lat
+        + qw * _psi_tip(P, 1) * d_up
+    )
     r_top = R_at * (
         chain_matrix([("z", nu_z), ("y", nu_y), ("x", nu_x)]) * sp.Matrix([0, 0, P["h_tu"]])
         + sp.Matrix([0, 0, P["h_tl"]])
     )
     pts = sp.Matrix.hstack(*(v + offset for v in (r_top, root, jib_tip, r_tr, r_h, r_pl)))
+    if ext:
+        pts = rot("z", delta) * pts  # platform frame -> drive frame R(gamma)
 
     # --- IMUs: angular rate and specific force in the sensor's own axes ---
-    qdd = list(sp.symbols([n + "_dd" for n in Q_NAMES], real=True))
+    qdd = list(sp.symbols([n + "_dd" for n in q_names], real=True))
     qddv = sp.Matrix(qdd)
     s_jib, s_tower = sp.symbols("s_jib s_tower", real=True)
     xi_s = s_jib / P["l_j"]
@@ -275,7 +334,9 @@ def derive(kinematics: str = "paper") -> Derivation:
     psi2_s = psi2.subs(x_tr, xi_s * P["l_j"])
     slope = sp.diff(psi1_s, s_jib) * q1 + sp.diff(psi2_s, s_jib) * q2  # v'(s): local bending
     jib_sensor = jib + [("z", slope)]
-    r_js = root + s_jib * d_axis + (psi1_s * q1 + psi2_s * q2) * d_lat
+    if ext:  # w'(s) > 0 lifts the tip: a rotation about the jib's -y axis
+        jib_sensor = jib_sensor + [("y", -sp.diff(psi1_s, s_jib) * qw)]
+    r_js = root + s_jib * d_axis + (psi1_s * q1 + psi2_s * q2) * d_lat + psi1_s * qw * d_up
     tower_sensor = tower_u
     r_ts = R_at * (
         chain_matrix([("z", nu_z), ("y", nu_y), ("x", nu_x)])
@@ -291,7 +352,7 @@ def derive(kinematics: str = "paper") -> Derivation:
         sensors += list(gyro) + list(acc)
     return Derivation(
         q, qd, p, M, k, T, U, K_static, pts, POINT_NAMES, qdd, [s_jib, s_tower],
-        sp.Matrix(sensors),
+        sp.Matrix(sensors), m_idx, [10, 11, 12],
     )
 
 

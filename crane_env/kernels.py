@@ -1,12 +1,17 @@
 """Numeric driver, stage 3 of 3: compiled right-hand side, drive model and integrator.
 
 Everything here is ``numba.njit(cache=True)`` and takes the kinematics
-variant (an index into ``_generated_kernels.KINEMATICS``) as its first
+variant (an index into ``_generated_kernels.VARIANTS``) as its first
 argument; the generated ``rhs_terms`` dispatches on it. (Passing the compiled
 kernel itself as an argument would defeat numba's on-disk cache.)
 
 State layout: ``x = [q (13), q_dot (13)]`` with ``q = [q_m (10), q_a (3)]``,
-``q_a = [gamma, x_tr, l]`` (see :mod:`crane_env.derivation`).
+``q_a = [gamma, x_tr, l]`` (see :mod:`crane_env.derivation`). The extended
+variant (issue 6) appends its extra mechanical coordinates and their rates:
+``x = [q (13), q_dot (13), q_e (3), q_e_dot (3)]``, so every index of the base
+layout keeps its meaning; the kernels take ``q = [q_m (10), q_a (3), q_e (3)]``
+(:func:`gather`) and ``q_m`` is ``[q_m (10), q_e (3)]``. All sizes follow from
+the arrays passed in (``len(x) = 26 + 2 n_e``, M is n_m x n_m).
 
 Drive model: in each integrator step of length ``dt`` the applied drive
 accelerations are constant. They are the commanded accelerations clipped to
@@ -32,6 +37,8 @@ N_A = 3
 N_Q = 13
 N_X = 26
 IDX_M_PL = 24  # index of m_pl in the parameter vector (checked in tests)
+#: DOFs of q_m frozen in the hook-only model (payload_mass == 0): the lower pendulum.
+HOOK_ONLY_FROZEN = (8, 9)
 
 # status codes returned by the integrators
 OK = 0
@@ -75,43 +82,80 @@ def cholesky_solve(A, b, n):
 
 
 @njit(cache=True, nogil=True)
-def accel_m(variant, q, qd, qdd_a, p, D, M, B, k, out):
-    """q_ddot_m = M^-1 (B_u q_ddot_a - k - D q_dot_m), eq. (37) (+ optional damping D).
-
-    Zero payload mass selects the hook-only model: the lower pendulum carries
-    no mass, its two rows vanish, and its angles are held (acceleration zero).
-    Returns False if M is not positive definite.
-    """
-    rhs_terms(variant, q, qd, p, M, B, k)
-    for i in range(N_M):
-        s = -k[i]
-        for j in range(N_A):
-            s += B[i, j] * qdd_a[j]
-        for j in range(N_M):
-            s -= D[i, j] * qd[j]
-        out[i] = s
-    if p[IDX_M_PL] == 0.0:
-        for i in (8, 9):
-            for j in range(N_M):
-                M[i, j] = 0.0
-                M[j, i] = 0.0
-            M[i, i] = 1.0
-            out[i] = 0.0
-    return cholesky_solve(M, out, N_M)
+def n_extra(x):
+    """Number of extra mechanical coordinates of a state (0, or 3 for the extended variant)."""
+    return (x.shape[0] - N_X) // 2
 
 
 @njit(cache=True, nogil=True)
-def derivative(variant, x, a, p, D, M, B, k, qddm, dx):
-    """dx/dt of the state for constant drive accelerations ``a`` (3)."""
-    q = x[:N_Q]
-    qd = x[N_Q:]
-    ok = accel_m(variant, q, qd, a, p, D, M, B, k, qddm)
+def gather(x, q, qd):
+    """Kernel-order coordinates and rates from a state (layout in the module docstring)."""
+    ne = n_extra(x)
     for i in range(N_Q):
-        dx[i] = qd[i]
+        q[i] = x[i]
+        qd[i] = x[N_Q + i]
+    for i in range(ne):
+        q[N_Q + i] = x[N_X + i]
+        qd[N_Q + i] = x[N_X + ne + i]
+
+
+@njit(cache=True, nogil=True)
+def freeze(M, rhs, frozen):
+    """Remove the frozen DOFs from ``M x = rhs`` (in place): their rows and columns of M
+    become those of the identity and their right-hand side zero, so ``x_i = 0``.
+
+    The one frozen-DOF rule (hook-only lower pendulum, disabled extensions), used
+    by :func:`accel_m` and, through :func:`crane_env.model.freeze_system`, by the
+    rest position and the linearisation.
+    """
+    n = M.shape[0]
+    for i in range(n):
+        if frozen[i]:
+            for j in range(n):
+                M[i, j] = 0.0
+                M[j, i] = 0.0
+            M[i, i] = 1.0
+            rhs[i] = 0.0
+
+
+@njit(cache=True, nogil=True)
+def accel_m(variant, q, qd, qdd_a, p, D, frozen, M, B, k, out):
+    """q_ddot_m = M^-1 (B_u q_ddot_a - k - D q_dot_m), eq. (37) (+ optional damping D).
+
+    ``q``, ``qd`` in kernel order (``[q_m (10), q_a (3), extra q_m]``); ``M``,
+    ``D`` (n_m, n_m), ``B`` (n_m, 3), ``k``, ``out`` (n_m) over q_m. DOFs with
+    ``frozen[i]`` are held (acceleration zero, :func:`freeze`): the lower pendulum
+    of the hook-only model (zero payload: its rows vanish) and the coordinates
+    of disabled extensions. Returns False if M is not positive definite.
+    """
+    rhs_terms(variant, q, qd, p, M, B, k)
+    n_m = M.shape[0]
+    for i in range(n_m):
+        s = -k[i]
+        for j in range(N_A):
+            s += B[i, j] * qdd_a[j]
+        for j in range(n_m):
+            s -= D[i, j] * qd[j if j < N_M else j + N_A]
+        out[i] = s
+    freeze(M, out, frozen)
+    return cholesky_solve(M, out, n_m)
+
+
+@njit(cache=True, nogil=True)
+def derivative(variant, x, a, p, D, frozen, q, qd, M, B, k, qddm, dx):
+    """dx/dt of the state for constant drive accelerations ``a`` (3)."""
+    gather(x, q, qd)
+    ok = accel_m(variant, q, qd, a, p, D, frozen, M, B, k, qddm)
+    ne = n_extra(x)
+    for i in range(N_Q):
+        dx[i] = x[N_Q + i]
     for i in range(N_M):
         dx[N_Q + i] = qddm[i]
     for i in range(N_A):
         dx[N_Q + N_M + i] = a[i]
+    for i in range(ne):
+        dx[N_X + i] = x[N_X + ne + i]
+        dx[N_X + ne + i] = qddm[N_M + i]
     return ok
 
 
@@ -152,17 +196,20 @@ def drive_accel(x, a_cmd, lim, dt, a_out):
 
 @njit(cache=True, nogil=True)
 def _finite_and_bounded(x):
-    for i in range(N_X):
+    for i in range(x.shape[0]):
         if not math.isfinite(x[i]):
             return False
     for i in range(N_M):
         if abs(x[i]) > BLOWUP_BOUND:
             return False
+    for i in range(n_extra(x)):
+        if abs(x[N_X + i]) > BLOWUP_BOUND:
+            return False
     return True
 
 
 @njit(cache=True, nogil=True)
-def integrate(variant, x, a_cmd, p, D, lim, dt, n_steps, a_mean, tab_a, tab_b):
+def integrate(variant, x, a_cmd, p, D, frozen, lim, dt, n_steps, a_mean, tab_a, tab_b):
     """Advance ``x`` in place by ``n_steps`` fixed steps of ``dt`` with commanded ``a_cmd``.
 
     Explicit Runge-Kutta with the Butcher tableau ``(tab_a, tab_b)`` (see
@@ -171,12 +218,16 @@ def integrate(variant, x, a_cmd, p, D, lim, dt, n_steps, a_mean, tab_a, tab_b):
     to ``a_mean`` (3). Returns ``(status, n_saturated_steps)``.
     """
     n_st = tab_b.shape[0]
-    M = np.empty((N_M, N_M))
-    B = np.empty((N_M, N_A))
-    k = np.empty(N_M)
-    qddm = np.empty(N_M)
-    K = np.empty((n_st, N_X))
-    xs = np.empty(N_X)
+    n_x = x.shape[0]
+    n_m = D.shape[0]
+    M = np.empty((n_m, n_m))
+    B = np.empty((n_m, N_A))
+    k = np.empty(n_m)
+    qddm = np.empty(n_m)
+    q = np.empty(n_m + N_A)
+    qd = np.empty(n_m + N_A)
+    K = np.empty((n_st, n_x))
+    xs = np.empty(n_x)
     a = np.empty(N_A)
     for i in range(N_A):
         a_mean[i] = 0.0
@@ -188,15 +239,15 @@ def integrate(variant, x, a_cmd, p, D, lim, dt, n_steps, a_mean, tab_a, tab_b):
             a_mean[i] += a[i] / n_steps
         ok = True
         for s in range(n_st):
-            for i in range(N_X):
+            for i in range(n_x):
                 acc = 0.0
                 for j in range(s):
                     acc += tab_a[s, j] * K[j, i]
                 xs[i] = x[i] + dt * acc
-            ok &= derivative(variant, xs, a, p, D, M, B, k, qddm, K[s])
+            ok &= derivative(variant, xs, a, p, D, frozen, q, qd, M, B, k, qddm, K[s])
         if not ok:
             return NOT_PD, n_sat
-        for i in range(N_X):
+        for i in range(n_x):
             acc = 0.0
             for s in range(n_st):
                 acc += tab_b[s] * K[s, i]
@@ -207,38 +258,44 @@ def integrate(variant, x, a_cmd, p, D, lim, dt, n_steps, a_mean, tab_a, tab_b):
 
 
 @njit(cache=True, nogil=True)
-def integrate_batch(variant, X, A, P, D, lim, dt, n_steps, A_mean, status, n_sat, tab_a, tab_b):
+def integrate_batch(
+    variant, X, A, P, D, F, lim, dt, n_steps, A_mean, status, n_sat, tab_a, tab_b
+):
     """:func:`integrate` for N cranes, each with its own state, input and parameters.
 
-    Shapes: X (N, 26), A (N, 3), P (N, n_p), D (N, 10, 10), lim (N, 3, 4),
-    A_mean (N, 3), status (N,) int64, n_sat (N,) int64. A crane whose status is
-    already non-zero is skipped (its state is left as it was).
+    Shapes: X (N, n_x), A (N, 3), P (N, n_p), D (N, n_m, n_m), F (N, n_m) bool
+    (frozen DOFs), lim (N, 3, 4), A_mean (N, 3), status (N,) int64, n_sat (N,)
+    int64. A crane whose status is already non-zero is skipped (its state is
+    left as it was).
     """
     for n in range(X.shape[0]):
         if status[n] != OK:
             continue
         s, m = integrate(
-            variant, X[n], A[n], P[n], D[n], lim[n], dt, n_steps, A_mean[n], tab_a, tab_b
+            variant, X[n], A[n], P[n], D[n], F[n], lim[n], dt, n_steps, A_mean[n], tab_a, tab_b
         )
         status[n] = s
         n_sat[n] = m
 
 
 @njit(cache=True, nogil=True)
-def integrate_record(variant, x, a_cmd, p, D, lim, dt, n_steps, out, a_out, tab_a, tab_b):
+def integrate_record(
+    variant, x, a_cmd, p, D, frozen, lim, dt, n_steps, out, a_out, tab_a, tab_b
+):
     """Like :func:`integrate` but records the state after every step.
 
-    ``out`` is (n_steps + 1, 26) (row 0 = initial state), ``a_out`` (n_steps, 3)
+    ``out`` is (n_steps + 1, n_x) (row 0 = initial state), ``a_out`` (n_steps, 3)
     the applied accelerations. Returns the status and the number of steps done.
     """
     a1 = np.empty(N_A)
-    for i in range(N_X):
+    n_x = x.shape[0]
+    for i in range(n_x):
         out[0, i] = x[i]
     for s in range(n_steps):
-        st, _ = integrate(variant, x, a_cmd, p, D, lim, dt, 1, a1, tab_a, tab_b)
+        st, _ = integrate(variant, x, a_cmd, p, D, frozen, lim, dt, 1, a1, tab_a, tab_b)
         for i in range(N_A):
             a_out[s, i] = a1[i]
-        for i in range(N_X):
+        for i in range(n_x):
             out[s + 1, i] = x[i]
         if st != OK:
             return st, s + 1
@@ -252,9 +309,13 @@ def observe_batch(variant, X, P, S, PTS, SENS):
     ``S`` (N, 2) holds the IMU positions [s_jib, s_tower] [m]. The specific force
     is evaluated with q_ddot = 0 (only the gyro channels are meaningful here).
     """
-    qdd = np.zeros(N_Q)
+    n_qk = N_Q + n_extra(X[0])
+    qdd = np.zeros(n_qk)
+    q = np.empty(n_qk)
+    qd = np.empty(n_qk)
     for n in range(X.shape[0]):
-        points(variant, X[n, :N_Q], P[n], PTS[n])
+        gather(X[n], q, qd)
+        points(variant, q, P[n], PTS[n])
         c = math.cos(X[n, N_M])  # points are in the rotating frame's axes: turn by gamma
         s = math.sin(X[n, N_M])
         for j in range(PTS.shape[2]):
@@ -262,4 +323,4 @@ def observe_batch(variant, X, P, S, PTS, SENS):
             py = PTS[n, 1, j]
             PTS[n, 0, j] = c * px - s * py
             PTS[n, 1, j] = s * px + c * py
-        sensors(variant, X[n, :N_Q], X[n, N_Q:], qdd, P[n], S[n], SENS[n])
+        sensors(variant, q, qd, qdd, P[n], S[n], SENS[n])

@@ -33,6 +33,11 @@ over the DOF groups of :data:`DOF_GROUPS`:
   (beta, rigid jib rotation on its guying), ``jib_slewing_bending``
   (q_v1, q_v2).
 
+Extended variant (issue 6, 13 DOFs, :data:`EXT_DOF_GROUPS`): the slewing-gear
+twist delta_s joins ``tower_torsion`` (the superstructure twisting about the
+slewing axis), the vertical jib bending q_w1 joins ``jib_radial``, and the rope
+stretch forms its own group, whose modes are ``rope_bounce``.
+
 The kind is the group that holds the largest share.
 """
 
@@ -47,6 +52,7 @@ import numba
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from crane_env import kernels as _k
 from crane_env.model import CraneModel, LinearModel, SimulationError
 from crane_env.parameters import CraneParameters, OperatingPoint
 
@@ -56,7 +62,7 @@ RADIAL_DOFS = (1, 3, 7, 9)
 #: DOF indices of q_m moving out of the tower-jib plane [nu_z, nu_x, q_v1, q_v2, phi_x, psi_x].
 SLEWING_DOFS = (0, 2, 4, 5, 6, 8)
 #: Frozen DOFs of the hook-only model (payload_mass == 0): the lower pendulum (psi_x, psi_y).
-HOOK_ONLY_FROZEN = (8, 9)
+HOOK_ONLY_FROZEN = _k.HOOK_ONLY_FROZEN
 #: DOF groups over which the modal energy is distributed (see module docstring).
 DOF_GROUPS: dict[str, tuple[int, ...]] = {
     "pendulum": (6, 7, 8, 9),
@@ -75,6 +81,33 @@ KINDS = (
     "jib_slewing_bending",
 )
 PENDULUM_KINDS = ("pendulum", "double_pendulum")
+#: Extended variant: q_m = [base (10), rope_stretch (10), delta_s (11), q_w1 (12)].
+EXT_RADIAL_DOFS = RADIAL_DOFS + (10, 12)
+EXT_SLEWING_DOFS = SLEWING_DOFS + (11,)
+EXT_DOF_GROUPS: dict[str, tuple[int, ...]] = {
+    "pendulum": (6, 7, 8, 9),
+    "tower_bending": (1, 2),
+    "tower_torsion": (0, 11),
+    "jib_radial": (3, 12),
+    "jib_slewing_bending": (4, 5),
+    "rope": (10,),
+}
+KINDS = KINDS + ("rope_bounce",)
+_GROUP_KIND = {"rope": "rope_bounce"}
+
+
+def block_dofs(n_m: int) -> tuple[tuple[str, tuple[int, ...]], ...]:
+    """(direction, DOF indices) of the two blocks that decouple at rest, for n_m DOFs."""
+    if n_m == N_M:
+        return (("radial", RADIAL_DOFS), ("slewing", SLEWING_DOFS))
+    return (("radial", EXT_RADIAL_DOFS), ("slewing", EXT_SLEWING_DOFS))
+
+
+def dof_groups(n_m: int) -> dict[str, tuple[int, ...]]:
+    """DOF groups of the mode kinds (module docstring) for n_m DOFs (10 or 13)."""
+    return DOF_GROUPS if n_m == N_M else EXT_DOF_GROUPS
+
+
 #: (upper angle, lower angle) per direction, for in/anti-phase pendulum labelling.
 _PENDULUM_PAIR = {"radial": (7, 9), "slewing": (6, 8)}
 
@@ -145,10 +178,8 @@ def check_operating_point(
 
 # ------------------------------------------------------------ rest + eigen
 def active_dofs(model: CraneModel) -> np.ndarray:
-    """Indices of q_m that carry dynamics (all 10, or 8 for the hook-only model)."""
-    if model.op.payload_mass == 0.0:
-        return np.array([i for i in range(N_M) if i not in HOOK_ONLY_FROZEN])
-    return np.arange(N_M)
+    """Indices of q_m that carry dynamics: not frozen (:func:`crane_env.model.frozen_mask`)."""
+    return np.flatnonzero(~model.frozen)
 
 
 def rest_state(
@@ -208,8 +239,9 @@ def _group_energies(phi: np.ndarray, w2: np.ndarray, M: np.ndarray, K: np.ndarra
     ``M`` and ``w2`` are accepted for interface symmetry.
     """
     del M, w2
-    out = np.empty((phi.shape[1], len(DOF_GROUPS)))
-    for g, idx in enumerate(DOF_GROUPS.values()):
+    groups = dof_groups(phi.shape[0])
+    out = np.empty((phi.shape[1], len(groups)))
+    for g, idx in enumerate(groups.values()):
         ix = np.ix_(idx, idx)
         p = phi[list(idx), :]
         out[:, g] = 0.5 * np.einsum("im,ij,jm->m", p, K[ix], p)
@@ -218,9 +250,9 @@ def _group_energies(phi: np.ndarray, w2: np.ndarray, M: np.ndarray, K: np.ndarra
 
 
 def _kind(fractions: np.ndarray, phi: np.ndarray, direction: str, hook_only: bool) -> str:
-    group = GROUP_NAMES[int(np.argmax(fractions))]
+    group = tuple(dof_groups(phi.shape[0]))[int(np.argmax(fractions))]
     if group != "pendulum":
-        return group
+        return _GROUP_KIND.get(group, group)
     if hook_only:
         return "pendulum"
     up, lo = _PENDULUM_PAIR[direction]
@@ -351,26 +383,31 @@ def state_space(result: ModalResult) -> tuple[np.ndarray, np.ndarray]:
     are placeholders with unit mass and stiffness.
     """
     lin = result.linear
-    D = result.damping if result.damping is not None else np.zeros((N_M, N_M))
+    n = lin.M.shape[0]
+    D = result.damping if result.damping is not None else np.zeros((n, n))
     Minv = np.linalg.inv(lin.M)
-    A = np.zeros((2 * N_M, 2 * N_M))
-    A[:N_M, N_M:] = np.eye(N_M)
-    A[N_M:, :N_M] = -Minv @ lin.K
-    A[N_M:, N_M:] = -Minv @ D
-    B = np.zeros((2 * N_M, 3))
-    B[N_M:] = Minv @ lin.B
+    A = np.zeros((2 * n, 2 * n))
+    A[:n, n:] = np.eye(n)
+    A[n:, :n] = -Minv @ lin.K
+    A[n:, n:] = -Minv @ D
+    B = np.zeros((2 * n, 3))
+    B[n:] = Minv @ lin.B
     return A, B
 
 
 def _block_modes(
-    M: np.ndarray, K: np.ndarray, hook_only: bool
+    M: np.ndarray, K: np.ndarray, frozen: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, list[str]]:
-    """Eigenproblem (55) per decoupled block; returns w2 (n,), Phi (10, n), directions."""
+    """Eigenproblem (55) per decoupled block; returns w2 (n,), Phi (n_m, n), directions.
+
+    ``frozen`` (n_m, bool) are the DOFs left out (:func:`crane_env.model.frozen_mask`).
+    """
+    n_m = M.shape[0]
     w2s, phis, dirs = [], [], []
-    for direction, dofs in (("radial", RADIAL_DOFS), ("slewing", SLEWING_DOFS)):
-        idx = [i for i in dofs if not (hook_only and i in HOOK_ONLY_FROZEN)]
+    for direction, dofs in block_dofs(n_m):
+        idx = [i for i in dofs if not frozen[i]]
         w2, Y = generalized_eigh(K[np.ix_(idx, idx)], M[np.ix_(idx, idx)])
-        phi = np.zeros((N_M, len(idx)))
+        phi = np.zeros((n_m, len(idx)))
         phi[idx] = Y
         w2s.append(w2)
         phis.append(phi)
@@ -461,7 +498,7 @@ def modal_analysis(
         check_operating_point(model.params, model.op.payload_mass, x_tr, l)
     x0 = rest_state(model, x_tr, l, q_guess)
     lin = model.linearise(x0)  # eq. (39)
-    w2, phi, dirs = _block_modes(lin.M, lin.K, model.op.payload_mass == 0.0)
+    w2, phi, dirs = _block_modes(lin.M, lin.K, model.frozen)
     return _finish(model, x0, lin, w2, phi, dirs, damping_ratios)
 
 
@@ -865,11 +902,18 @@ def _energies_kernel(x, xs, ls, Q0, PP, W2, out):
     c01 = (1 - s) * t
     c11 = s * t
     n_m, n_q = PP.shape[2], PP.shape[3]
+    ne = n_q - 10  # extra DOFs of the extended variant, state [base (26), q_e, q_e_dot]
     dq = np.empty(n_q)
+    qd = np.empty(n_q)
     for a in range(n_q):
         q0 = c00 * Q0[i, j, a] + c10 * Q0[i + 1, j, a] + c01 * Q0[i, j + 1, a]
         q0 += c11 * Q0[i + 1, j + 1, a]
-        dq[a] = x[a] - q0
+        if a < 10:
+            dq[a] = x[a] - q0
+            qd[a] = x[13 + a]
+        else:
+            dq[a] = x[16 + a] - q0
+            qd[a] = x[16 + ne + a]
     for m in range(n_m):
         eta = 0.0
         etad = 0.0
@@ -877,7 +921,7 @@ def _energies_kernel(x, xs, ls, Q0, PP, W2, out):
             p = c00 * PP[i, j, m, a] + c10 * PP[i + 1, j, m, a] + c01 * PP[i, j + 1, m, a]
             p += c11 * PP[i + 1, j + 1, m, a]
             eta += p * dq[a]
-            etad += p * x[13 + a]
+            etad += p * qd[a]
         w2 = c00 * W2[i, j, m] + c10 * W2[i + 1, j, m] + c01 * W2[i, j + 1, m]
         w2 += c11 * W2[i + 1, j + 1, m]
         out[m] = 0.5 * (etad * etad + w2 * eta * eta)
@@ -962,8 +1006,10 @@ class ModalEnergy:
         self.ls = np.geomspace(lr[0], lr[1], n_rope)
         n = len(active_dofs(model))
         self.n_modes = n
-        Q0 = np.zeros((n_trolley, n_rope, N_M))
-        PP = np.zeros((n_trolley, n_rope, n, N_M))
+        n_m = model.n_m
+        qm = model.qm_index
+        Q0 = np.zeros((n_trolley, n_rope, n_m))
+        PP = np.zeros((n_trolley, n_rope, n, n_m))
         W2 = np.zeros((n_trolley, n_rope, n))
         PEND = np.zeros((n_trolley, n_rope, n), dtype=np.bool_)
         ref_phi = ref_M = None
@@ -974,7 +1020,7 @@ class ModalEnergy:
             if j == 0:
                 q_guess = None if row_start is None else row_start
             r = modal_analysis(model, self.xs[i], self.ls[j], check=False, q_guess=q_guess)
-            q_guess = r.x0[:N_M]
+            q_guess = r.x0[qm]
             if j == 0:
                 row_start = q_guess
                 ref_phi = None if i == 0 else self._phi_first_col
@@ -992,18 +1038,17 @@ class ModalEnergy:
                 s = np.sign(np.einsum("im,ij,jm->m", ref_phi, r.linear.M, phi))
                 s[s == 0] = 1.0
                 phi = phi * s
-            Q0[i, j] = r.x0[:N_M]
+            Q0[i, j] = r.x0[qm]
             PP[i, j] = (r.linear.M @ phi).T
             W2[i, j] = w2[perm]
             PEND[i, j] = [kinds[k] in PENDULUM_KINDS for k in perm]
-            if model.op.payload_mass == 0.0:
-                PP[i, j][:, list(HOOK_ONLY_FROZEN)] = 0.0
+            PP[i, j][:, model.frozen] = 0.0
             ref_phi, ref_M = phi, r.linear.M
             if j == 0:
                 self._phi_first_col, self._M_first_col = phi, r.linear.M
         self.Q0, self.PP, self.W2, self.PEND = Q0, PP, W2, PEND
         self._out = np.empty(n)
-        self._X1 = np.empty((1, 26))
+        self._X1 = np.empty((1, model.n_x))
         self._g1 = np.empty((1, 2))
         self._m1 = np.empty((1, n))
 
@@ -1029,8 +1074,9 @@ class ModalEnergy:
         Returns ``(mode energies (N, n_modes), groups (N, 2) = [pendulum, structural])`` [J].
         """
         X = np.ascontiguousarray(X, dtype=np.float64)
-        if X.ndim != 2 or X.shape[1] != 26:
-            raise ValueError(f"X must have shape (N, 26), got {X.shape}")
+        n_x = self.model.n_x
+        if X.ndim != 2 or X.shape[1] != n_x:
+            raise ValueError(f"X must have shape (N, {n_x}), got {X.shape}")
         modes = np.empty((X.shape[0], self.n_modes))
         groups = np.empty((X.shape[0], 2))
         _energies_batch_kernel(
@@ -1039,9 +1085,7 @@ class ModalEnergy:
         return modes, groups
 
     def rest(self, x_tr: float, l: float) -> np.ndarray:
-        """Interpolated position of rest q_0 (10) at (x_tr, l)."""
-        x = np.zeros(26)
-        x[11], x[12] = x_tr, l
+        """Interpolated position of rest q_0 (n_m) at (x_tr, l)."""
         i, s = _cell(self.xs, x_tr)
         j, t = _cell(self.ls, l)
         Q = self.Q0
@@ -1056,8 +1100,9 @@ class ModalEnergy:
         """Mode energies [J] from an exact modal analysis at (x[11], x[12]) (slow, reference)."""
         r = modal_analysis(self.model, float(x[11]), float(x[12]), check=False)
         P = r.linear.M @ r.shapes
-        eta = P.T @ (x[:N_M] - r.x0[:N_M])
-        etad = P.T @ x[13:23]
+        qm, qdm = self.model.qm_index, self.model.qdm_index
+        eta = P.T @ (x[qm] - r.x0[qm])
+        etad = P.T @ x[qdm]
         return 0.5 * (etad**2 + r.omega**2 * eta**2), r
 
     def interpolation_error(
@@ -1081,8 +1126,8 @@ class ModalEnergy:
             x = r.x0.copy()
             ph = rng.uniform(0, 2 * np.pi, r.n_modes)
             amp = np.sqrt(2 * amplitude) / r.omega
-            x[:N_M] += r.shapes @ (amp * np.cos(ph))
-            x[13:23] = r.shapes @ (amp * r.omega * np.sin(ph))
+            x[self.model.qm_index] += r.shapes @ (amp * np.cos(ph))
+            x[self.model.qdm_index] = r.shapes @ (amp * r.omega * np.sin(ph))
             exact = np.full(r.n_modes, amplitude)
             approx = self.mode_energies(x)
             pend, struct = self.energies(x)
@@ -1099,7 +1144,7 @@ class ModalEnergy:
             C = (Pn @ r.shapes) ** 2
             _, perm = linear_sum_assignment(-C)
             err_mode = max(err_mode, float(np.max(np.abs(approx - exact[perm])) / tot))
-            q_err = np.abs(self.rest(x_tr, l) - r.x0[:N_M])
+            q_err = np.abs(self.rest(x_tr, l) - r.x0[self.model.qm_index])
             err_rest = max(err_rest, float(np.max(q_err)))
         x = self.model.rest_state(0.0, 20.0, 15.0)
         self.energies(x)

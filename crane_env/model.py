@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -23,7 +24,19 @@ from numpy.polynomial import Polynomial
 
 from crane_env import _generated_kernels as _gk
 from crane_env import kernels as _k
-from crane_env.coordinates import KINEMATICS, N_A, N_M, N_P, N_Q, PARAM_NAMES, Q_NAMES
+from crane_env.coordinates import (
+    EXT_PARAM_NAMES,
+    EXT_Q_M_NAMES,
+    EXTENDED_KINEMATICS,
+    KINEMATICS,
+    N_A,
+    N_M,
+    N_P,
+    N_Q,
+    PARAM_NAMES,
+    Q_NAMES,
+    VARIANTS,
+)
 from crane_env.parameters import CraneParameters, OperatingPoint
 from crane_env.tableaux import TABLEAUX
 
@@ -33,8 +46,87 @@ N_X = 2 * N_Q
 DEFAULT_DT = 0.01
 DEFAULT_METHOD = "dop853"
 STATE_NAMES = Q_NAMES + tuple(n + "_dot" for n in Q_NAMES)
+#: State of the extended variant: the base state, then the extra coordinates and rates.
+EXT_STATE_NAMES = STATE_NAMES + EXT_Q_M_NAMES + tuple(n + "_dot" for n in EXT_Q_M_NAMES)
 _P_INDEX = {n: i for i, n in enumerate(PARAM_NAMES)}
 assert _P_INDEX["m_pl"] == _k.IDX_M_PL
+assert tuple(_gk.VARIANTS) == VARIANTS
+
+
+@dataclass(frozen=True)
+class ExtraDofs:
+    """Stiffnesses of the extended variant's coordinates (issue 6). SI units.
+
+    ``None`` freezes the coordinate (held at zero, its rows and columns taken
+    out of the mass matrix: the model then equals the base model to rounding).
+    See :mod:`crane_env.derivation` ("Extended variant") for the physics.
+    """
+
+    rope_ea_per_fall: float | None = None  # EA of one fall of the hoist rope [N]
+    n_falls: float = 2.0  # reeving: falls between trolley and hook block [-]
+    l_rope0: float = 0.0  # elastic rope length outside the falls (drum to trolley) [m]
+    c_slew: float | None = None  # torsional stiffness of the slewing gear [N m/rad]
+    ei_jib_vertical: float | None = None  # E I_yy,j of the jib, vertical plane [N m^2]
+
+    def __post_init__(self) -> None:
+        for name in ("rope_ea_per_fall", "c_slew", "ei_jib_vertical"):
+            v = getattr(self, name)
+            if v is not None and not (np.isfinite(v) and v > 0):
+                raise ValueError(f"ExtraDofs.{name} must be a positive number or None, got {v}")
+        if not (np.isfinite(self.n_falls) and self.n_falls >= 1):
+            raise ValueError(f"ExtraDofs.n_falls must be >= 1, got {self.n_falls}")
+        if not (np.isfinite(self.l_rope0) and self.l_rope0 >= 0):
+            raise ValueError(f"ExtraDofs.l_rope0 must be >= 0 m, got {self.l_rope0}")
+
+    @property
+    def free(self) -> tuple[bool, bool, bool]:
+        """Which of ``EXT_Q_M_NAMES`` move."""
+        return (
+            self.rope_ea_per_fall is not None,
+            self.c_slew is not None,
+            self.ei_jib_vertical is not None,
+        )
+
+    def rope_stiffness(self, l: float) -> float:
+        """k(l) = n^2 EA / (n l + l_r0) [N/m] (reeving, :mod:`crane_env.derivation`)."""
+        if self.rope_ea_per_fall is None:
+            return math.inf
+        n = self.n_falls
+        return n * n * self.rope_ea_per_fall / (n * l + self.l_rope0)
+
+
+def frozen_mask(n_m: int, payload_mass: float, extra: ExtraDofs | None = None) -> np.ndarray:
+    """The frozen DOFs of q_m (bool, n_m): the one rule of every kernel and solver.
+
+    Frozen are the lower pendulum of the hook-only model (``payload_mass == 0``,
+    :data:`crane_env.kernels.HOOK_ONLY_FROZEN`) and, in the extended variant,
+    the coordinates of the extensions that are off (``ExtraDofs`` fields None).
+    """
+    f = np.zeros(n_m, dtype=np.bool_)
+    if payload_mass == 0.0:
+        f[list(_k.HOOK_ONLY_FROZEN)] = True
+    if n_m > N_M:
+        ex = extra if extra is not None else ExtraDofs()
+        f[N_M:] = [not v for v in ex.free]
+    return f
+
+
+def freeze_system(frozen: np.ndarray, *mats: np.ndarray, rhs: np.ndarray | None = None,
+                  cols: Sequence[np.ndarray] = ()) -> None:  # fmt: skip
+    """:func:`crane_env.kernels.freeze` for the Python side, in place.
+
+    Square ``mats`` (n_m, n_m) get identity rows/columns at the frozen DOFs,
+    ``rhs`` (n_m) zeros there, and the rectangular ``cols`` (n_m, k) zero rows.
+    """
+    idx = np.flatnonzero(frozen)
+    for A in mats:
+        A[idx, :] = 0.0
+        A[:, idx] = 0.0
+        A[idx, idx] = 1.0
+    if rhs is not None:
+        rhs[idx] = 0.0
+    for C in cols:
+        C[idx, :] = 0.0
 
 
 def psi_polynomials(params: CraneParameters) -> tuple[Polynomial, Polynomial]:
@@ -87,8 +179,14 @@ def _shape_integrals(mu0, mu1, lj, psi1, psi2) -> tuple[tuple[str, float], ...]:
     return tuple(out)
 
 
-def pack_parameters(params: CraneParameters, op: OperatingPoint) -> np.ndarray:
-    """The kernels' parameter vector (order of ``derivation.PARAM_NAMES``)."""
+def pack_parameters(
+    params: CraneParameters, op: OperatingPoint, extra: ExtraDofs | None = None
+) -> np.ndarray:
+    """The kernels' parameter vector (order of ``derivation.PARAM_NAMES``).
+
+    With ``extra`` (the extended variant) the ``EXT_PARAM_NAMES`` follow; a
+    frozen coordinate gets a unit stiffness placeholder (its rows are removed).
+    """
     values = {f.name: getattr(params, f.name) for f in dataclasses.fields(params)}
     flat: dict[str, float] = {}
     for name in (
@@ -124,12 +222,25 @@ def pack_parameters(params: CraneParameters, op: OperatingPoint) -> np.ndarray:
     flat["m_h"] = float(op.hook_mass)
     flat["m_pl"] = float(op.payload_mass)
     flat["l_dp"] = float(op.sling_length)
-    missing = set(PARAM_NAMES) - set(flat)
+    names = PARAM_NAMES
+    if extra is not None:
+        n = float(extra.n_falls)
+        ea = extra.rope_ea_per_fall
+        flat["ea_n2"] = n * n * (ea if ea is not None else 1.0)
+        flat["n_falls"] = n
+        flat["l_r0"] = float(extra.l_rope0)
+        flat["c_s"] = float(extra.c_slew) if extra.c_slew is not None else 1.0
+        ei = extra.ei_jib_vertical
+        unit = dict(_shape_integrals(params.mu0, params.mu1, params.l_j, params.psi1,
+                                     params.psi2))["kv11"]  # fmt: skip
+        flat["kw11"] = (float(ei) if ei is not None else 1.0) * unit
+        names = PARAM_NAMES + EXT_PARAM_NAMES
+    missing = set(names) - set(flat)
     if missing:  # pragma: no cover - guards derivation/packing drift
         raise RuntimeError(f"parameters not packed: {sorted(missing)}")
-    p = np.array([flat[n] for n in PARAM_NAMES], dtype=np.float64)
+    p = np.array([flat[n] for n in names], dtype=np.float64)
     if not np.all(np.isfinite(p)):
-        bad = [n for n, v in zip(PARAM_NAMES, p, strict=True) if not np.isfinite(v)]
+        bad = [n for n, v in zip(names, p, strict=True) if not np.isfinite(v)]
         raise ValueError(f"non-finite model parameters: {bad}")
     return p
 
@@ -142,10 +253,10 @@ def drive_limits(params: CraneParameters) -> np.ndarray:
     return np.array(rows, dtype=np.float64)
 
 
-def _kernel(name: str, kinematics: str):
-    if kinematics not in KINEMATICS:
-        raise ValueError(f"kinematics must be one of {KINEMATICS}, got {kinematics!r}")
-    return getattr(_gk, f"{name}_{kinematics}")
+def _kernel(name: str, variant: str):
+    if variant not in VARIANTS:
+        raise ValueError(f"kinematics must be one of {KINEMATICS}, got {variant!r}")
+    return getattr(_gk, f"{name}_{variant}")
 
 
 class SimulationError(RuntimeError):
@@ -157,13 +268,14 @@ class Trajectory:
     """Result of :meth:`CraneModel.simulate`: states at times ``t``. SI units."""
 
     t: np.ndarray  # (n,) [s]
-    x: np.ndarray  # (n, 26) states, columns STATE_NAMES
+    x: np.ndarray  # (n, n_x) states, columns ``names`` (26, or 32 for the extended variant)
     a: np.ndarray  # (n, 3) applied drive accelerations held from t[i] to t[i+1]
     status: str = "ok"
+    names: tuple[str, ...] = STATE_NAMES
 
     def column(self, name: str) -> np.ndarray:
-        """One state column by name (see ``STATE_NAMES``)."""
-        return self.x[:, STATE_NAMES.index(name)]
+        """One state column by name (see ``STATE_NAMES``, ``EXT_STATE_NAMES``)."""
+        return self.x[:, self.names.index(name)]
 
 
 @dataclass(frozen=True)
@@ -174,11 +286,11 @@ class LinearModel:
     the identification tools. ``q`` are deviations of q_m from ``x0``.
     """
 
-    x0: np.ndarray  # (26,) position of rest, eq. (38)
-    M: np.ndarray  # (10, 10) M(q0) [kg, kg m, kg m^2]
-    K: np.ndarray  # (10, 10) dk/dq_m at rest
-    K_a: np.ndarray  # (10, 3) dk/dq_a at rest (static coupling to trolley and rope)
-    B: np.ndarray  # (10, 3) B_u(q0)
+    x0: np.ndarray  # (n_x,) position of rest, eq. (38)
+    M: np.ndarray  # (n_m, n_m) M(q0) [kg, kg m, kg m^2]; n_m = 10 (13 extended)
+    K: np.ndarray  # (n_m, n_m) dk/dq_m at rest
+    K_a: np.ndarray  # (n_m, 3) dk/dq_a at rest (static coupling to trolley and rope)
+    B: np.ndarray  # (n_m, 3) B_u(q0)
 
     def frequencies(self) -> np.ndarray:
         """Natural frequencies [rad/s] of eq. (55), ascending."""
@@ -202,9 +314,22 @@ class CraneModel:
     dt
         Integrator step [s].
     damping
-        Optional (10, 10) viscous damping matrix on q_dot_m [N m s/rad, N s/m].
+        Optional (n_m, n_m) viscous damping matrix on q_dot_m [N m s/rad, N s/m].
     method
         Fixed-step integrator: ``"dop853"`` (8th order, default) or ``"rk4"``.
+    extra
+        :class:`ExtraDofs`: selects the extended variant (paper kinematics, 13
+        mechanical DOFs ``[q_m, rope_stretch, delta_s, q_w1]``, state of 32 with
+        the extra coordinates and rates appended, see :mod:`crane_env.kernels`).
+
+    Attributes
+    ----------
+    n_m, n_x
+        Number of mechanical coordinates (10 or 13) and state size (26 or 32).
+    qm_index, qdm_index
+        Indices of q_m and q_dot_m in the state (n_m each).
+    frozen
+        Frozen DOFs of q_m (:func:`frozen_mask`).
     """
 
     def __init__(
@@ -215,6 +340,7 @@ class CraneModel:
         dt: float = DEFAULT_DT,
         damping: np.ndarray | None = None,
         method: str = DEFAULT_METHOD,
+        extra: ExtraDofs | None = None,
     ) -> None:
         if params is None:
             from crane_env.structure import load_parameters
@@ -222,14 +348,35 @@ class CraneModel:
             params = load_parameters()
         self.params = params
         self.op = operating_point if operating_point is not None else OperatingPoint()
+        if kinematics not in KINEMATICS:
+            raise ValueError(f"kinematics must be one of {KINEMATICS}, got {kinematics!r}")
         self.kinematics = kinematics
-        _kernel("rhs_terms", kinematics)  # validates the name
-        self._variant = KINEMATICS.index(kinematics)  # variant index for the compiled drivers
-        self._full = _kernel("full_terms", kinematics)
-        self._energies = _kernel("energies", kinematics)
-        self._static = _kernel("static_terms", kinematics)
-        self._points = _kernel("points", kinematics)
-        self._sensors = _kernel("sensors", kinematics)
+        self.extra = extra
+        if extra is not None and kinematics != EXTENDED_KINEMATICS:
+            raise ValueError(
+                f"the extended variant (extra DOFs) has {EXTENDED_KINEMATICS!r} kinematics; "
+                f"got kinematics={kinematics!r}"
+            )
+        variant = "extended" if extra is not None else kinematics
+        self.variant = variant
+        self._variant = VARIANTS.index(variant)  # variant index for the compiled drivers
+        self._full = _kernel("full_terms", variant)
+        self._energies = _kernel("energies", variant)
+        self._static = _kernel("static_terms", variant)
+        self._points = _kernel("points", variant)
+        self._sensors = _kernel("sensors", variant)
+        ne = len(EXT_Q_M_NAMES) if extra is not None else 0
+        self.n_m = N_M + ne
+        self.n_x = N_X + 2 * ne
+        self.state_names = EXT_STATE_NAMES if ne else STATE_NAMES
+        self.qm_index = np.r_[np.arange(N_M), N_X + np.arange(ne)]
+        self.qdm_index = np.r_[N_Q + np.arange(N_M), N_X + ne + np.arange(ne)]
+        # kernel order q = [q_m (10), q_a (3), extra (ne)]: its indices in the state
+        self._q_index = np.r_[np.arange(N_Q), N_X + np.arange(ne)]
+        self._qd_index = np.r_[N_Q + np.arange(N_Q), N_X + ne + np.arange(ne)]
+        # columns of q_m / q_a in kernel order
+        self._m_cols = np.r_[np.arange(N_M), N_Q + np.arange(ne)]
+        self._a_cols = np.arange(N_M, N_Q)
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number of seconds, got {dt}")
         self.dt = float(dt)
@@ -237,11 +384,30 @@ class CraneModel:
             raise ValueError(f"method must be one of {sorted(TABLEAUX)}, got {method!r}")
         self.method = method
         self.tab_a, self.tab_b, _ = TABLEAUX[method]
-        self.p = pack_parameters(params, self.op)
+        self.p = pack_parameters(params, self.op, extra)
         self.lim = drive_limits(params)
-        self.D = np.zeros((N_M, N_M)) if damping is None else np.array(damping, dtype=float)
-        if self.D.shape != (N_M, N_M):
-            raise ValueError(f"damping must be ({N_M}, {N_M}), got {self.D.shape}")
+        self.frozen = frozen_mask(self.n_m, self.op.payload_mass, extra)
+        n_m = self.n_m
+        self.D = np.zeros((n_m, n_m)) if damping is None else np.array(damping, dtype=float)
+        if self.D.shape != (n_m, n_m):
+            raise ValueError(f"damping must be ({n_m}, {n_m}), got {self.D.shape}")
+
+    def kernel_q(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(q, q_dot) in the kernels' order ``[q_m (10), q_a (3), extra]``.
+
+        ``x`` is a state (n_x), or coordinates: the base 13 (extra ones zero) or
+        the kernel-order ones (13 + extra); rates are then zero.
+        """
+        x = np.asarray(x, dtype=float)
+        n_k = self.n_m + N_A
+        if x.size == self.n_x:
+            return np.ascontiguousarray(x[self._q_index]), np.ascontiguousarray(x[self._qd_index])
+        if x.size in (N_Q, n_k):
+            q = np.zeros(n_k)
+            q[: x.size] = x
+            return q, np.zeros(n_k)
+        raise ValueError(f"expected a state ({self.n_x}) or coordinates ({N_Q}, {n_k}), "
+                         f"got {x.size} values")  # fmt: skip
 
     # ------------------------------------------------------------------ states
     def state(
@@ -252,20 +418,28 @@ class CraneModel:
         q_m: Sequence[float] | None = None,
         qd: Sequence[float] | None = None,
     ) -> np.ndarray:
-        """A state vector (26) with drives at the given positions."""
-        x = np.zeros(N_X)
+        """A state vector (n_x) with drives at the given positions.
+
+        ``q_m`` (n_m) and ``qd`` (n_m + 3: ``[q_dot_m, q_dot_a]``) as in :attr:`qm_index`.
+        """
+        x = np.zeros(self.n_x)
         if q_m is not None:
-            x[:N_M] = q_m
+            x[self.qm_index] = q_m
         x[N_M:N_Q] = (gamma, x_tr, l)
         if qd is not None:
-            x[N_Q:] = qd
+            qd = np.asarray(qd, dtype=float)
+            x[self.qdm_index] = qd[: self.n_m]
+            x[N_Q + N_M : N_X] = qd[self.n_m :]
         return x
 
     def static_terms(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Static force dU/dq_m (10) and stiffness d(dU/dq_m)/dq (10 x 13) at ``x``."""
-        f = np.empty(N_M)
-        K = np.empty((N_M, N_Q))
-        self._static(np.ascontiguousarray(x[:N_Q], dtype=float), self.p, f, K)
+        """Static force dU/dq_m (n_m) and stiffness d(dU/dq_m)/dq (n_m x n_q) at ``x``.
+
+        The columns of K are in kernel order ``[q_m (10), q_a (3), extra]``.
+        """
+        f = np.empty(self.n_m)
+        K = np.empty((self.n_m, self.n_m + N_A))
+        self._static(self.kernel_q(x)[0], self.p, f, K)
         return f, K
 
     def rest_state(
@@ -278,24 +452,18 @@ class CraneModel:
     ) -> np.ndarray:
         """Static equilibrium (position of rest) of eq. (38) by Newton's method.
 
-        ``q_guess`` (10) warm-starts the iteration (e.g. from a neighbouring
-        operating point of a sweep).
+        ``q_guess`` (n_m) warm-starts the iteration (e.g. from a neighbouring
+        operating point of a sweep). Frozen DOFs (:attr:`frozen`) stay at zero.
         """
         x = self.state(gamma, x_tr, l)
         if q_guess is not None:
-            x[:N_M] = q_guess
-            if self.op.payload_mass == 0.0:
-                x[8:N_M] = 0.0
+            x[self.qm_index] = np.where(self.frozen, 0.0, q_guess)
         for _ in range(50):
             f, K = self.static_terms(x)
-            Kmm = K[:, :N_M].copy()
-            if self.op.payload_mass == 0.0:
-                Kmm[8:, :] = 0.0
-                Kmm[:, 8:] = 0.0
-                Kmm[8, 8] = Kmm[9, 9] = 1.0
-                f[8:] = 0.0
+            Kmm = K[:, self._m_cols]
+            freeze_system(self.frozen, Kmm, rhs=f)
             dq = np.linalg.solve(Kmm, -f)
-            x[:N_M] += dq
+            x[self.qm_index] += dq
             if np.max(np.abs(dq)) < tol:
                 return x
         raise SimulationError("rest position (38): Newton iteration did not converge")
@@ -313,76 +481,79 @@ class CraneModel:
     def linearise(self, x0: np.ndarray) -> LinearModel:
         """Linearise eq. (37) about the position of rest ``x0`` (eq. 39)."""
         x0 = np.array(x0, dtype=float)
-        x0[N_Q:] = 0.0
+        x0[N_Q:N_X] = 0.0
+        x0[self.qdm_index] = 0.0
         _, K = self.static_terms(x0)
         M, B, _ = self.mass_matrix(x0)
-        Kmm = K[:, :N_M].copy()
-        Ka = K[:, N_M:].copy()
-        if self.op.payload_mass == 0.0:
-            for i in (8, 9):
-                M[i, :] = M[:, i] = 0.0
-                Kmm[i, :] = Kmm[:, i] = 0.0
-                M[i, i] = 1.0
-                Kmm[i, i] = 1.0
-                B[i, :] = 0.0
-                Ka[i, :] = 0.0
+        Kmm = K[:, self._m_cols]
+        Ka = K[:, self._a_cols]
+        # frozen DOFs: placeholders with unit mass and stiffness, no coupling
+        freeze_system(self.frozen, M, Kmm, cols=(B, Ka))
         return LinearModel(x0=x0, M=M, K=0.5 * (Kmm + Kmm.T), K_a=Ka, B=B)
 
     # ---------------------------------------------------------------- dynamics
     def mass_matrix(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """M(q) (10 x 10), B_u(q) (10 x 3), k(q, q_dot) (10) of eq. (37)."""
-        M = np.empty((N_M, N_M))
-        B = np.empty((N_M, N_A))
-        k = np.empty(N_M)
-        x = np.ascontiguousarray(x, dtype=float)
-        _gk.rhs_terms(self._variant, x[:N_Q], x[N_Q:], self.p, M, B, k)
+        """M(q) (n_m x n_m), B_u(q) (n_m x 3), k(q, q_dot) (n_m) of eq. (37) (not frozen)."""
+        M = np.empty((self.n_m, self.n_m))
+        B = np.empty((self.n_m, N_A))
+        k = np.empty(self.n_m)
+        q, qd = self.kernel_q(x)
+        _gk.rhs_terms(self._variant, q, qd, self.p, M, B, k)
         return M, B, k
 
     def full_terms(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Full 13 x 13 mass matrix and bias vector over q = [q_m, q_a]."""
-        Mf = np.empty((N_Q, N_Q))
-        kf = np.empty(N_Q)
-        x = np.ascontiguousarray(x, dtype=float)
-        self._full(x[:N_Q], x[N_Q:], self.p, Mf, kf)
+        """Full mass matrix and bias vector over q in kernel order ``[q_m (10), q_a, extra]``."""
+        n = self.n_m + N_A
+        Mf = np.empty((n, n))
+        kf = np.empty(n)
+        q, qd = self.kernel_q(x)
+        self._full(q, qd, self.p, Mf, kf)
         return Mf, kf
 
     def accelerations(self, x: np.ndarray, qdd_a: Sequence[float]) -> np.ndarray:
-        """q_ddot_m for drive accelerations ``qdd_a``: M^-1 (B_u q_ddot_a - k - D q_dot_m)."""
-        x = np.ascontiguousarray(x, dtype=float)
-        M = np.empty((N_M, N_M))
-        B = np.empty((N_M, N_A))
-        k = np.empty(N_M)
-        out = np.empty(N_M)
+        """q_ddot_m (n_m) for drive accelerations ``qdd_a``: M^-1 (B_u q_ddot_a - k - D q_dot_m)."""
+        M = np.empty((self.n_m, self.n_m))
+        B = np.empty((self.n_m, N_A))
+        k = np.empty(self.n_m)
+        out = np.empty(self.n_m)
         a = np.asarray(qdd_a, dtype=float)
-        if not _k.accel_m(self._variant, x[:N_Q], x[N_Q:], a, self.p, self.D, M, B, k, out):
+        q, qd = self.kernel_q(x)
+        if not _k.accel_m(self._variant, q, qd, a, self.p, self.D, self.frozen, M, B, k, out):
             raise SimulationError("mass matrix is not positive definite")
         return out
 
     def derivative(self, x: np.ndarray, qdd_a: Sequence[float]) -> np.ndarray:
-        """dx/dt (26) for drive accelerations ``qdd_a``."""
-        dx = np.empty(N_X)
-        dx[:N_Q] = x[N_Q:]
-        dx[N_Q : N_Q + N_M] = self.accelerations(x, qdd_a)
-        dx[N_Q + N_M :] = qdd_a
+        """dx/dt (n_x) for drive accelerations ``qdd_a``."""
+        x = np.asarray(x, dtype=float)
+        dx = np.empty(self.n_x)
+        dx[self.qm_index] = x[self.qdm_index]
+        dx[N_M:N_Q] = x[N_Q + N_M : N_X]
+        dx[self.qdm_index] = self.accelerations(x, qdd_a)
+        dx[N_Q + N_M : N_X] = qdd_a
         return dx
+
+    def _qdd_kernel(self, x: np.ndarray, qdd_a: Sequence[float]) -> np.ndarray:
+        """All accelerations in kernel order ``[q_m (10), q_a (3), extra]``."""
+        qm = self.accelerations(x, qdd_a)
+        return np.concatenate([qm[:N_M], np.asarray(qdd_a, float), qm[N_M:]])
 
     def drive_forces(self, x: np.ndarray, qdd_a: Sequence[float]) -> np.ndarray:
         """Generalised drive forces Q_a [N m, N, N] that impose ``qdd_a`` at state ``x``."""
         Mf, kf = self.full_terms(x)
-        qdd = np.concatenate([self.accelerations(x, qdd_a), np.asarray(qdd_a, float)])
-        return Mf[N_M:] @ qdd + kf[N_M:]
+        qdd = self._qdd_kernel(x, qdd_a)
+        return Mf[self._a_cols] @ qdd + kf[self._a_cols]
 
     def energy(self, x: np.ndarray) -> tuple[float, float]:
         """Kinetic and potential energy [J] (eqs. 23-26)."""
-        x = np.ascontiguousarray(x, dtype=float)
-        T, U = self._energies(x[:N_Q], x[N_Q:], self.p)
+        q, qd = self.kernel_q(x)
+        T, U = self._energies(q, qd, self.p)
         return float(T), float(U)
 
     def points(self, x: np.ndarray) -> dict[str, np.ndarray]:
         """Newtonian positions [m] of tower top, jib root and tip, trolley, hook, payload."""
         X = np.empty((3, len(_gk.POINT_NAMES)))
         x = np.ascontiguousarray(x, dtype=float)
-        self._points(x[:N_Q], self.p, X)
+        self._points(self.kernel_q(x)[0], self.p, X)
         c, s = np.cos(x[N_M]), np.sin(x[N_M])
         Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         X = Rz @ X
@@ -400,7 +571,7 @@ class CraneModel:
         Parameters
         ----------
         x
-            State (26).
+            State (n_x).
         qdd_a
             Drive accelerations at this instant (the specific force depends on q_ddot).
         s_jib
@@ -427,9 +598,10 @@ class CraneModel:
             )
         x = np.ascontiguousarray(x, dtype=float)
         a = np.asarray(qdd_a, dtype=float)
-        qdd = np.concatenate([self.accelerations(x, a), a])
+        qdd = self._qdd_kernel(x, a)
+        q, qd = self.kernel_q(x)
         out = np.empty(12)
-        self._sensors(x[:N_Q], x[N_Q:], qdd, self.p, np.array([s_jib, s_tower]), out)
+        self._sensors(q, qd, qdd, self.p, np.array([s_jib, s_tower]), out)
         return {
             "jib_gyro": out[0:3],
             "jib_acc": out[3:6],
@@ -449,7 +621,7 @@ class CraneModel:
         n = _n_steps(duration, self.dt)
         x = np.array(x, dtype=np.float64)
         a = np.asarray(a_cmd, dtype=np.float64)
-        _check_input(x, a)
+        _check_input(x, a, self.n_x)
         a_mean = np.empty(N_A)
         status, n_sat = _k.integrate(
             self._variant,
@@ -457,6 +629,7 @@ class CraneModel:
             a,
             self.p,
             self.D,
+            self.frozen,
             self.lim,
             self.dt,
             n,
@@ -481,6 +654,7 @@ class CraneModel:
             a_cmd,
             self.p,
             self.D,
+            self.frozen,
             self.lim,
             self.dt,
             n_steps,
@@ -505,8 +679,8 @@ class CraneModel:
         n_int = _n_steps(t_end, interval)
         per = _n_steps(interval, self.dt)
         x = np.array(x0, dtype=np.float64)
-        _check_input(x, np.zeros(3))
-        X = np.empty((n_int * per + 1, N_X))
+        _check_input(x, np.zeros(3), self.n_x)
+        X = np.empty((n_int * per + 1, self.n_x))
         A = np.empty((n_int * per, N_A))
         X[0] = x
         table = None if callable(profile) else np.asarray(profile, dtype=float)
@@ -516,13 +690,14 @@ class CraneModel:
         done = 0
         for i in range(n_int):
             a = table[i] if table is not None else np.asarray(profile(i * interval, x), float)
-            _check_input(x, a)
+            _check_input(x, a, self.n_x)
             st, n = _k.integrate_record(
                 self._variant,
                 x,
                 a,
                 self.p,
                 self.D,
+                self.frozen,
                 self.lim,
                 self.dt,
                 per,
@@ -536,7 +711,8 @@ class CraneModel:
                 status = _k.STATUS_TEXT[st]
                 break
         t = np.arange(done + 1) * self.dt
-        return Trajectory(t=t, x=X[: done + 1], a=A[:done], status=status)
+        return Trajectory(t=t, x=X[: done + 1], a=A[:done], status=status,
+                          names=self.state_names)  # fmt: skip
 
 
 def _n_steps(duration: float, dt: float) -> int:
@@ -546,9 +722,9 @@ def _n_steps(duration: float, dt: float) -> int:
     return int(n)
 
 
-def _check_input(x: np.ndarray, a: np.ndarray) -> None:
-    if x.shape != (N_X,):
-        raise ValueError(f"state must have shape ({N_X},), got {x.shape}")
+def _check_input(x: np.ndarray, a: np.ndarray, n_x: int = N_X) -> None:
+    if x.shape != (n_x,):
+        raise ValueError(f"state must have shape ({n_x},), got {x.shape}")
     if a.shape != (N_A,):
         raise ValueError(f"drive accelerations must have shape (3,), got {a.shape}")
     if not np.all(np.isfinite(a)):
@@ -559,6 +735,10 @@ def _check_input(x: np.ndarray, a: np.ndarray) -> None:
 
 __all__ = [
     "CraneModel",
+    "ExtraDofs",
+    "frozen_mask",
+    "freeze_system",
+    "EXT_STATE_NAMES",
     "Trajectory",
     "SimulationError",
     "pack_parameters",
@@ -587,41 +767,46 @@ class BatchModel:
             raise ValueError("BatchModel needs at least one model")
         first = models[0]
         for m in models[1:]:
-            if (m.kinematics, m.dt, m.method) != (first.kinematics, first.dt, first.method):
-                raise ValueError("all models of a batch must share kinematics, dt and method")
+            if (m.variant, m.dt, m.method) != (first.variant, first.dt, first.method):
+                raise ValueError("all models of a batch must share the variant, dt and method")
         self.models = list(models)
         self.n = len(models)
         self.dt = first.dt
+        self.n_x = first.n_x
         self._variant = first._variant
         self.tab_a, self.tab_b = first.tab_a, first.tab_b
         self.P = np.ascontiguousarray(np.stack([m.p for m in models]))
         self.D = np.ascontiguousarray(np.stack([m.D for m in models]))
         self.lim = np.ascontiguousarray(np.stack([m.lim for m in models]))
+        self.F = np.ascontiguousarray(np.stack([m.frozen for m in models]))
 
     def set_model(self, i: int, model: CraneModel) -> None:
         """Replace crane ``i`` (new parameters, operating point, damping or limits)."""
-        if (model.kinematics, model.dt, model.method) != (
-            self.models[0].kinematics,
+        if (model.variant, model.dt, model.method) != (
+            self.models[0].variant,
             self.dt,
             self.models[0].method,
         ):
-            raise ValueError("all models of a batch must share kinematics, dt and method")
+            raise ValueError("all models of a batch must share the variant, dt and method")
         self.models[i] = model
         self.P[i] = model.p
         self.D[i] = model.D
         self.lim[i] = model.lim
+        self.F[i] = model.frozen
 
     def step(
         self, X: np.ndarray, A: np.ndarray, duration: float, status: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Advance all states ``X`` (N, 26) in place with commands ``A`` (N, 3).
+        """Advance all states ``X`` (N, n_x) in place with commands ``A`` (N, 3).
 
         Returns ``(X, applied (N, 3), status (N,), saturated_steps (N,))``. Cranes
         whose incoming ``status`` is non-zero are skipped.
         """
         n = _n_steps(duration, self.dt)
-        if X.shape != (self.n, N_X) or X.dtype != np.float64 or not X.flags.c_contiguous:
-            raise ValueError(f"X must be a C-contiguous float64 array of shape ({self.n}, {N_X})")
+        if X.shape != (self.n, self.n_x) or X.dtype != np.float64 or not X.flags.c_contiguous:
+            raise ValueError(
+                f"X must be a C-contiguous float64 array of shape ({self.n}, {self.n_x})"
+            )
         A = np.ascontiguousarray(A, dtype=np.float64)
         if A.shape != (self.n, N_A):
             raise ValueError(f"A must have shape ({self.n}, 3), got {A.shape}")
@@ -636,6 +821,7 @@ class BatchModel:
             A,
             self.P,
             self.D,
+            self.F,
             self.lim,
             self.dt,
             n,

@@ -102,7 +102,7 @@ class CraneEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         m = self.episode.model
         self._n_steps = _n_steps(self.core.control_period, m.dt)
         self._variant = m._variant
-        self._X1 = np.empty((1, 26))
+        self._X1 = np.empty((1, m.n_x))
         self._P1 = m.p[None, :]
         self._S1 = self.core.imu[None, :]
         obs = self._observe()

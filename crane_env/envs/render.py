@@ -630,14 +630,20 @@ class CraneRenderer:
         if x.ndim != 1 or x.size < 13:
             raise ValueError(f"x must be a state (26) or coordinates (13), got shape {x.shape}")
         k = self.deflection_scale
-        q = np.array(x[:13], dtype=float)
+        n_x = getattr(model, "n_x", 26)
+        if n_x > 26 and x.size == n_x:  # extended variant: kernel-order coordinates (16)
+            q = model.kernel_q(x)[0]
+        else:
+            q = np.array(x[:13], dtype=float)
         with np.errstate(all="ignore"):
             pd = model.points(q)
             qu = q.copy()
             qu[:6] = 0.0
+            qu[13:] = 0.0  # extra structural coordinates of the extended variant
             pu = model.points(qu)
             qa = q.copy()
             qa[4:6] = 0.0
+            qa[13:] = 0.0
             pa = model.points(qa)
             qa[4] = 1.0
             pb = model.points(qa)

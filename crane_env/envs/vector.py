@@ -75,7 +75,7 @@ class CraneVectorEnv(VectorEnv):
         self._rngs = [seeding.np_random()[0] for _ in range(num_envs)]
         self.episodes: list = [None] * num_envs
         self._batch: BatchModel | None = None
-        self.X = np.zeros((num_envs, 26))
+        self.X = np.zeros((num_envs, 26))  # resized to the model's state at the first episode
         self._pts = np.zeros((num_envs, 3, 6))
         self._sens = np.zeros((num_envs, 12))
         self._S = np.tile(self.core.imu, (num_envs, 1))
@@ -89,6 +89,8 @@ class CraneVectorEnv(VectorEnv):
         if self._batch is None:
             self._batch = BatchModel([ep.model] * self.num_envs)
             self._n_steps = _n_steps(self.core.control_period, ep.model.dt)
+            if self.X.shape[1] != ep.model.n_x:  # extended variant: 32 states
+                self.X = np.zeros((self.num_envs, ep.model.n_x))
         else:
             self._batch.set_model(i, ep.model)
         self.X[i] = ep.x
@@ -157,7 +159,8 @@ class CraneVectorEnv(VectorEnv):
         applied = np.zeros((n, 3))
         n_sat = np.zeros(n, dtype=np.int64)
         _k.integrate_batch(
-            b._variant, self.X, A, b.P, b.D, b.lim, b.dt, self._n_steps, applied, status, n_sat,
+            b._variant, self.X, A, b.P, b.D, b.F, b.lim, b.dt, self._n_steps, applied, status,
+            n_sat,
             b.tab_a, b.tab_b,
         )  # fmt: skip
         failed = (status != _k.OK) & (status != -1)
