@@ -83,8 +83,6 @@ from crane_env.coordinates import (  # noqa: F401  (re-exported)
     EXT_PARAM_NAMES,
     EXT_Q_M_NAMES,
     EXTENDED_KINEMATICS,
-    VARIANTS,
-    variant_names,
     KINEMATICS,
     N_A,
     N_M,
@@ -95,6 +93,8 @@ from crane_env.coordinates import (  # noqa: F401  (re-exported)
     Q_A_NAMES,
     Q_M_NAMES,
     Q_NAMES,
+    VARIANTS,
+    variant_names,
 )
 
 

@@ -24,10 +24,33 @@ Available now (no new degrees of freedom):
     so the drive speeds at the step boundaries are those of the continuous lag.
     Needs the ``*_cmd`` columns of a campaign to be identified.
 
-Declared, not yet available (they need extra degrees of freedom in the
-derivation, :mod:`crane_env.derivation`): ``rope_elasticity``,
-``slewing_compliance``, ``jib_radial_bending``; building them raises
-``NotImplementedError``.
+With extra degrees of freedom (the ``"extended"`` kernel variant of
+:mod:`crane_env.derivation`, 13 mechanical DOFs; a DOF whose extension is off
+is frozen, :func:`crane_env.model.frozen_mask`):
+
+``rope_elasticity`` (``ea_per_fall`` [N]; ``n_falls``, ``l_rope0`` held)
+    Axial stretch of the hoist rope: coordinate ``rope_stretch`` with the
+    reeving stiffness ``k(l) = n^2 EA / (n l + l_r0)`` (n falls of one
+    continuous rope over frictionless sheaves; ``n EA / l`` for ``l_r0 = 0``).
+    Gives the hook and payload a vertical bounce mode (``rope_bounce``,
+    ``sqrt(k / (m_h + m_pl))`` on a rigid crane) coupled with the jib's radial mode.
+``slewing_compliance`` (``c_slew`` [N m/rad]; ``d_slew`` [N m s/rad] held)
+    Torsional elasticity of the slewing gear: platform angle ``gamma + delta_s``
+    with the drive angle gamma prescribed, spring ``c_slew`` and viscous damping
+    ``d_slew`` on ``delta_s_dot``. Lowers the torsion / slewing frequencies.
+``jib_radial_bending`` (``ei_y_factor`` [-])
+    Vertical bending of the jib as its own Ritz coordinate ``q_w1`` (shape
+    Psi_1, stiffness ``ei_y_factor E I_yy,j int Psi_1''^2 dx`` with I_yy,j of
+    eq. (53) in the vertical plane, :attr:`CraneParameters.i_yy_j`), so the
+    radial frequencies depend on the trolley position (paper Fig. 4). The
+    guyed rigid rotation beta then has the guying spring alone: eq. (51)
+    lumps the jib's bending into ``c_jy = (1/c_bend + 1/c_g)^-1``; with the
+    bending resolved, beta gets ``c_g`` times the calibration factor
+    ``c_jy / c_jy,nominal`` (from the data-sheet diagnostics; without them
+    ``c_jy`` is kept).
+
+Parameters marked held (``fit=False``) come from the data sheet and are not
+fitted by :mod:`crane_env.identify`.
 
 Modal damping is defined at a position of rest: :class:`ExtendedCraneModel`
 evaluates eq. (40) at the trolley position and rope length of the initial
@@ -52,7 +75,8 @@ import numpy as np
 from crane_env.model import DEFAULT_DT, CraneModel, Trajectory
 from crane_env.parameters import CraneParameters, OperatingPoint
 
-STRUCTURAL_KINDS = ("tower_bending", "tower_torsion", "jib_radial", "jib_slewing_bending")
+STRUCTURAL_KINDS = ("tower_bending", "tower_torsion", "jib_radial", "jib_slewing_bending",
+                    "rope_bounce")  # fmt: skip
 PENDULUM_KINDS = ("pendulum", "double_pendulum")
 NOT_AVAILABLE = "needs extra degrees of freedom in the derivation; see issue 6"
 
@@ -68,6 +92,7 @@ class ExtensionParameter:
     bounds: tuple[float, float]
     unit: str
     description: str
+    fit: bool = True  # fitted by the identification (else held at its value)
 
 
 @dataclass(frozen=True)
@@ -85,7 +110,8 @@ class Extension:
     needs
         Campaign columns without which the effect cannot be identified.
     affects
-        ``"damping"`` (modal damping ratios) or ``"drives"`` (drive motion).
+        ``"damping"`` (modal damping ratios), ``"drives"`` (drive motion) or
+        ``"frequencies"`` (new degrees of freedom: natural frequencies and modes).
     """
 
     name: str
@@ -103,6 +129,11 @@ class Extension:
     def defaults(self) -> dict[str, float]:
         """Default parameter values."""
         return {p.name: p.default for p in self.parameters}
+
+    @property
+    def fitted(self) -> tuple[ExtensionParameter, ...]:
+        """The parameters the identification fits (``fit=True``), main one first."""
+        return tuple(p for p in self.parameters if p.fit)
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper bounds, in the order of :attr:`parameters`."""
@@ -148,9 +179,9 @@ class Extension:
             raise NotImplementedError(f"extension {self.name!r}: {NOT_AVAILABLE}")
 
 
-def _p(name, default, bounds, unit, text) -> ExtensionParameter:
+def _p(name, default, bounds, unit, text, fit=True) -> ExtensionParameter:
     return ExtensionParameter(name, float(default), (float(bounds[0]), float(bounds[1])), unit,
-                              text)  # fmt: skip
+                              text, fit)  # fmt: skip
 
 
 #: Every extension of issue 6 by its public name.
@@ -178,24 +209,29 @@ REGISTRY: dict[str, Extension] = {
             "rope_elasticity",
             "axial stretch of the hoist rope (reeving, EA per fall)",
             (
-                _p("ea_per_fall", 1.0e7, (1.0e5, 1.0e9), "N", "axial stiffness EA of one fall"),
-                _p("n_falls", 2.0, (1.0, 8.0), "-", "number of falls of the reeving"),
+                _p("ea_per_fall", 5.0e6, (1.0e5, 1.0e9), "N", "axial stiffness EA of one fall"),
+                _p("n_falls", 2.0, (1.0, 8.0), "-", "falls of the reeving (data sheet)",
+                   fit=False),
+                _p("l_rope0", 0.0, (0.0, 200.0), "m", "elastic rope length outside the falls "
+                   "(drum to trolley)", fit=False),
             ),
-            available=False,
             affects="frequencies",
         ),  # fmt: skip
         Extension(
             "slewing_compliance",
             "torsional elasticity of the slewing gear between drive and platform",
-            (_p("c_slew", 1.0e8, (1.0e5, 1.0e11), "N m/rad", "torsional stiffness"),),
-            available=False,
+            (
+                _p("c_slew", 1.0e8, (1.0e6, 1.0e10), "N m/rad", "torsional stiffness"),
+                _p("d_slew", 0.0, (0.0, 1.0e9), "N m s/rad", "viscous damping of the gear",
+                   fit=False),
+            ),
             affects="frequencies",
         ),  # fmt: skip
         Extension(
             "jib_radial_bending",
             "bending of the jib in the vertical plane beyond the guying",
-            (_p("ei_y_factor", 1.0, (0.01, 100.0), "-", "vertical bending stiffness factor"),),
-            available=False,
+            (_p("ei_y_factor", 1.0, (0.01, 100.0), "-",
+                "factor on the vertical bending stiffness E I_yy,j"),),
             affects="frequencies",
         ),  # fmt: skip
     )
@@ -234,6 +270,53 @@ def validate_effects(effects: Effects | None) -> dict[str, dict[str, float]]:
 
 
 # ========================================================== the extended model
+#: Extensions that add degrees of freedom (the extended kernel variant).
+DOF_EXTENSIONS = ("rope_elasticity", "slewing_compliance", "jib_radial_bending")
+
+
+def jib_ei_vertical(params: CraneParameters) -> float:
+    """E I_yy,j [N m^2] of the jib in the vertical plane (eq. 53 in that plane).
+
+    Falls back to ``E I_zz,j`` if the parameters carry no ``i_yy_j`` (not from a data sheet).
+    """
+    i = params.i_yy_j if math.isfinite(params.i_yy_j) else params.i_zz_j
+    return params.e_j * i
+
+
+def guying_only(params: CraneParameters) -> CraneParameters:
+    """Parameters whose beta spring is the guying alone (module docstring, jib_radial_bending).
+
+    ``c_g`` scaled by the calibration factor ``c_jy / c_jy,nominal`` with the nominal
+    ``c_jy = (1/c_bend + 1/c_g)^-1`` of eq. (51) from the data-sheet diagnostics.
+    """
+    import dataclasses
+
+    d = params.diagnostics or {}
+    c_g, c_b = d.get("c_g"), d.get("c_jy_bending")
+    if not (c_g and c_b):
+        return params
+    nominal = 1.0 / (1.0 / c_b + 1.0 / c_g)
+    return dataclasses.replace(params, c_jy=c_g * params.c_jy / nominal)
+
+
+def extra_dofs(params: CraneParameters, effects: Effects):
+    """:class:`crane_env.model.ExtraDofs` of validated ``effects`` (None if none adds DOFs)."""
+    from crane_env.model import ExtraDofs
+
+    if not any(n in effects for n in DOF_EXTENSIONS):
+        return None
+    rope = effects.get("rope_elasticity")
+    slew = effects.get("slewing_compliance")
+    jib = effects.get("jib_radial_bending")
+    return ExtraDofs(
+        rope_ea_per_fall=rope["ea_per_fall"] if rope else None,
+        n_falls=rope["n_falls"] if rope else 2.0,
+        l_rope0=rope["l_rope0"] if rope else 0.0,
+        c_slew=slew["c_slew"] if slew else None,
+        ei_jib_vertical=jib["ei_y_factor"] * jib_ei_vertical(params) if jib else None,
+    )
+
+
 def lag_filter(u: np.ndarray, tau: float, dt: float, a0: np.ndarray | None = None
                ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """First-order lag of per-step commands, exactly discretised (module docstring).
@@ -290,7 +373,7 @@ def projected_damping_ratios(result, D: np.ndarray) -> np.ndarray:
 
 
 class ExtendedCraneModel(CraneModel):
-    """:class:`CraneModel` with the available extensions switched on.
+    """:class:`CraneModel` with extensions switched on (the extended variant if one adds DOFs).
 
     Parameters
     ----------
@@ -322,8 +405,21 @@ class ExtendedCraneModel(CraneModel):
         dt: float = DEFAULT_DT,
         **kwargs,
     ) -> None:
+        eff = validate_effects(effects)
+        if params is None:
+            from crane_env.structure import load_parameters
+
+            params = load_parameters()
+        extra = extra_dofs(params, eff)
+        if extra is not None:
+            params = guying_only(params) if "jib_radial_bending" in eff else params
+            kwargs["extra"] = extra
         super().__init__(params, operating_point, dt=dt, **kwargs)
-        self.effects = validate_effects(effects)
+        self.effects = eff
+        self._d_gear = np.zeros((self.n_m, self.n_m))
+        if "slewing_compliance" in eff:
+            self._d_gear[11, 11] = eff["slewing_compliance"]["d_slew"]  # on delta_s_dot
+            self.D = self.D + self._d_gear
         self.zeta_s = self.effects.get("structural_damping", {}).get("zeta_s", 0.0)
         self.zeta_p = self.effects.get("pendulum_damping", {}).get("zeta_p", 0.0)
         self.tau = self.effects.get("drive_lag", {}).get("tau", 0.0)
@@ -334,13 +430,15 @@ class ExtendedCraneModel(CraneModel):
 
     # ------------------------------------------------------------- damping
     def damping_at(self, x_tr: float, l: float) -> np.ndarray:
-        """Damping matrix (10, 10) of the modal damping extensions at (x_tr, l) [m]."""
+        """Damping matrix (n_m, n_m) of the damping extensions at (x_tr, l) [m]:
+        modal damping (eq. 40) plus the slewing gear's viscous damping on delta_s_dot."""
         if not self._damped:
-            return np.zeros((10, 10))
+            return self._d_gear.copy()
         key = (round(float(x_tr), 9), round(float(l), 9))
         if key not in self._d_cache:
             basis = modal_damping_basis(self, x_tr, l)
-            self._d_cache[key] = self.zeta_s * basis["structural"] + self.zeta_p * basis["pendulum"]
+            self._d_cache[key] = (self.zeta_s * basis["structural"]
+                                  + self.zeta_p * basis["pendulum"] + self._d_gear)  # fmt: skip
         return self._d_cache[key]
 
     def set_damping_position(self, x_tr: float, l: float) -> None:
@@ -428,8 +526,7 @@ def build_model(
 ) -> CraneModel:  # fmt: skip
     """The model with ``effects`` (``{name: {parameter: value}}``) at operating point ``op``.
 
-    No effects: a plain :class:`CraneModel`. Raises ``NotImplementedError`` for
-    declared but unavailable extensions.
+    No effects: a plain :class:`CraneModel`.
     """
     eff = validate_effects(effects)
     if not eff:
@@ -456,5 +553,6 @@ def model_factory(effects: Effects | None, dt: float = DEFAULT_DT
 __all__ = [
     "Extension", "ExtensionParameter", "ExtendedCraneModel", "REGISTRY", "get_extension",
     "available_extensions", "validate_effects", "build_model", "model_factory", "lag_filter",
-    "modal_damping_basis", "projected_damping_ratios", "NOT_AVAILABLE",
+    "modal_damping_basis", "projected_damping_ratios", "NOT_AVAILABLE", "DOF_EXTENSIONS",
+    "extra_dofs", "guying_only", "jib_ei_vertical",
 ]  # fmt: skip

@@ -30,7 +30,12 @@ from crane_env.fea import (
     rotary_inertia_per_length,
 )
 from crane_env.parameters import CraneParameters, DriveLimits
-from crane_env.shape_functions import fit_jib_shapes, ritz_matrices
+from crane_env.shape_functions import (
+    curvature_integral,
+    fit_jib_shapes,
+    nodal_displacements,
+    ritz_matrices,
+)
 
 __all__ = [
     "TowerPart",
@@ -257,6 +262,11 @@ def derive_parameters(sheet: DataSheet, n_elements_per_segment: int = 8) -> Cran
     # Ritz frequencies of the isolated jib in the model (mu of eq. 47, E I_zz,j): a check.
     m_r, k_r = ritz_matrices(np.array(fit.psi1), np.array(fit.psi2), l_j, E * shapes.i_zz, mu0, mu1)
     omega_ritz = np.sqrt(np.sort(np.linalg.eigvals(np.linalg.solve(m_r, k_r)).real))
+    # vertical plane, for the jib_radial_bending extension: eq. (53) by energy equivalence
+    # of the first clamped vertical mode with Psi_1, I_yy = q^T K q / (E int Psi_1''^2 dx)
+    q_y = jib_y.vectors[:, 0] / nodal_displacements(jib_y)[-1, 0]
+    i_yy_j = float(q_y @ jib_y.K @ q_y) / (E * curvature_integral(np.array(fit.psi1),
+                                                                   np.array(fit.psi1), l_j))
 
     tr = sheet.trolley
     rope = sheet.rope
@@ -334,6 +344,8 @@ def derive_parameters(sheet: DataSheet, n_elements_per_segment: int = 8) -> Cran
         load_chart=tuple((float(a), float(b)) for a, b in sheet.load_chart.points),
         hook_mass=sheet.hook.mass,
         rope_ea=rope.falls * rope.axial_stiffness_per_fall,
+        i_yy_j=i_yy_j,
+        rope_falls=rope.falls,
         diagnostics=diagnostics,
     )
 

@@ -76,7 +76,9 @@ DEFAULT_GRID: dict[str, tuple[float, ...]] = {
 DEFAULT_NOISE = {"gyro": 2e-4, "acc": 5e-3, "sway": 1e-3}
 #: Standard deviation of the constant per-channel bias [rad/s, m/s^2, rad].
 DEFAULT_BIAS = {"gyro": 5e-4, "acc": 2e-2, "sway": 2e-3}
-STRUCTURAL_KINDS = ("tower_bending", "tower_torsion", "jib_radial", "jib_slewing_bending")
+#: structural mode kinds (``rope_bounce``: the extended variant's rope-stretch modes)
+STRUCTURAL_KINDS = ("tower_bending", "tower_torsion", "jib_radial", "jib_slewing_bending",
+                    "rope_bounce")  # fmt: skip
 
 
 @dataclass
@@ -211,9 +213,10 @@ def relative_equilibrium(model: CraneModel, x_tr: float, l: float, rate: float) 
     """State of steady slewing at ``rate`` [rad/s]: q_ddot_m = 0 with q_dot_m = 0 (Newton)."""
     x = model.rest_state(0.0, x_tr, l)
     x[23] = rate
-    free = [i for i in range(10) if not (model.op.payload_mass == 0.0 and i >= 8)]
+    act = np.flatnonzero(~model.frozen)  # rows of q_m that move
+    free = model.qm_index[act]  # their state indices
     for _ in range(30):
-        f = model.accelerations(x, (0.0, 0.0, 0.0))[free]
+        f = model.accelerations(x, (0.0, 0.0, 0.0))[act]
         if np.max(np.abs(f)) < 1e-12:
             break
         J = np.empty((len(free), len(free)))
@@ -221,7 +224,7 @@ def relative_equilibrium(model: CraneModel, x_tr: float, l: float, rate: float) 
             h = 1e-7
             xp = x.copy()
             xp[i] += h
-            J[:, j] = (model.accelerations(xp, (0.0, 0.0, 0.0))[free] - f) / h
+            J[:, j] = (model.accelerations(xp, (0.0, 0.0, 0.0))[act] - f) / h
         dq = np.linalg.solve(J, -f)
         x[free] += dq
         if np.max(np.abs(dq)) < 1e-13:
@@ -242,8 +245,8 @@ def _modal_kick(model: CraneModel, x0: np.ndarray, rng: np.random.Generator,
         w = res.omega[i]
         amp = math.sqrt(2.0 * e) / w  # mass-normalised shapes: E = w^2 a^2 / 2
         ph = rng.uniform(0.0, 2 * np.pi)
-        x[:10] += res.shapes[:, i] * amp * math.cos(ph)
-        x[13:23] += res.shapes[:, i] * amp * w * math.sin(ph)
+        x[model.qm_index] += res.shapes[:, i] * amp * math.cos(ph)
+        x[model.qdm_index] += res.shapes[:, i] * amp * w * math.sin(ph)
     return x
 
 
@@ -306,6 +309,7 @@ def simulate_experiment(
             model = m_pl
             x0 = rest_pl.copy()
             x0[:8] = rest_h[:8]  # structure and rope as before; payload at rest under the hook
+            x0[26:] = rest_h[26:]  # extended variant: rope stretch, gear twist, jib bending
         else:
             model = m_h
             x0 = rest_pl.copy()
