@@ -24,10 +24,23 @@
    is fitted (base stiffnesses held) on the calibration split -- modal
    damping extensions to the identified damping ratios, ``drive_lag`` to the
    replay of the experiments with drive commands -- and scored on the
-   held-out split. Greedy forward selection: the candidate with the lowest
+   held-out split (extensions with new degrees of freedom: see "Frequency
+   extensions" below). Greedy forward selection: the candidate with the lowest
    held-out error is accepted if it lowers the held-out chi-square by more
    than the ``SIGNIFICANCE`` quantile of chi-square(k) *and* improves the BIC
    on the calibration split; then the others are tried on top of it.
+
+Frequency extensions (``affects == "frequencies"``: rope_elasticity,
+slewing_compliance, jib_radial_bending) add modes and move modes beyond the
+base model's gate, so the base model's matched terms alone cannot see them.
+Their frequency terms run over a common *universe* of estimates: the base
+model's scored terms plus every estimate that the compared models match
+within ``MATCH_GATE`` (modes of the model with the effects at the window
+position); an estimate a model does not match counts as an ``OUTLIER`` miss
+for that model. Fit: coarse scan of the main parameter (log grid over its
+bounds, universe over all grid points), then least squares in the log of the
+fitted parameters from the best grid point (robust loss, nearest-mode
+residuals); held parameters (``fit=False``, data sheet) are not fitted.
 
 Held-out error. Every comparison is a normalised residual ``r``:
 
@@ -267,6 +280,11 @@ def _phase_floor(t: np.ndarray, y: np.ndarray, dt: float) -> float:
     return float(np.clip(2.0 * np.pi * fc * FREQ_FLOOR * T / math.sqrt(3.0), REPLAY_FLOOR, 1.0))
 
 
+def _dof_effects(effects: dict) -> dict:
+    """The effects that add degrees of freedom (``affects == "frequencies"``)."""
+    return {k: v for k, v in effects.items() if REGISTRY[k].affects == "frequencies"}
+
+
 def split_ids(ids: Sequence[str]) -> tuple[list[str], list[str]]:
     """Deterministic calibration / held-out split: ids sorted, taken alternately."""
     s = sorted(ids)
@@ -338,6 +356,7 @@ class Diagnosis:
         self.calibration = None
         self._estimates: dict[str, dict[str, list]] = {}
         self._replay_cache: dict[tuple, ReplayResult | None] = {}
+        self._modes_cache: dict[tuple, object] = {}
 
     # ------------------------------------------------------------ estimates
     def estimate(self) -> None:
@@ -502,14 +521,21 @@ class Diagnosis:
         op_h = OperatingPoint(0.0, e.hook_mass, e.sling_length)
         g0, xt0, l0 = data["gamma"][0], data["x_tr"][0], data["l"][0]
         v0 = np.array([data[c][0] for c in _VEL])
+        dof = _dof_effects(effects)
+        if dof:  # stiff extra DOFs: a step within the integrator's stability (README)
+            dt_stable = build_model(self.params, op_pl, dof).stable_step(xt0, l0)
+            per = max(per, math.ceil(dt_s / dt_stable - 1e-9))
+            dt_model = dt_s / per
         if e.excitation == "set_down":
             model = build_model(self.params, op_h, effects, dt_model)
-            x0 = build_model(self.params, op_pl).rest_state(g0, xt0, l0)
+            x0 = build_model(self.params, op_pl, dof).rest_state(g0, xt0, l0)
             x0[8:10] = 0.0
         elif e.excitation == "lift_off":
             model = build_model(self.params, op_pl, effects, dt_model)
             x0 = model.rest_state(g0, xt0, l0)
-            x0[:8] = build_model(self.params, op_h).rest_state(g0, xt0, l0)[:8]
+            xh = build_model(self.params, op_h, dof).rest_state(g0, xt0, l0)
+            x0[:8] = xh[:8]
+            x0[26:] = xh[26:]  # extra DOFs of the extended variant as under the hook alone
         elif e.excitation == "emergency_stop" and abs(v0[0]) > 0:
             model = build_model(self.params, op_pl, effects, dt_model)
             x0 = relative_equilibrium(model, xt0, l0, float(v0[0]))
@@ -625,6 +651,7 @@ class Diagnosis:
               modal: bool = True, drive_only: bool = False) -> dict[str, np.ndarray]:  # fmt: skip
         """Normalised residuals of ``ids``: frequency, damping and replay z terms."""
         rf, rz, rr = [], [], []
+        dof = _dof_effects(effects)
         for eid in ids:
             ed = self.exps[eid]
             if modal:
@@ -633,11 +660,179 @@ class Diagnosis:
                         a, b = t.residuals(effects)
                         rf.append(a)
                         rz.append(b)
+                if dof:  # the frequencies of the model with new DOFs (module docstring)
+                    keys = self.universe(eid, [effects])
+                    rf[len(rf) - sum(t.scored for t in ed.terms):] = [
+                        self.freq_residual(eid, k, effects) for k in keys]  # fmt: skip
             if replay and ed.replayable and (ed.has_cmd or not drive_only):
                 rep = self.replay(eid, effects)
                 if rep is not None:
                     rr.extend(rep.z.values() if rep.z else [1e3])
         return {"frequency": np.array(rf), "damping": np.array(rz), "replay": np.array(rr)}
+
+    # ------------------------------------------------- frequency extensions
+    def modes_with(self, eid: str, effects: dict):
+        """Modes (eq. 55) of the model with the DOF ``effects`` at the record's window position."""
+        from crane_env.estimators import window_position
+        from crane_env.modal import modal_analysis
+
+        dof = _dof_effects(effects)
+        key = (eid, json.dumps(dof, sort_keys=True))
+        if key not in self._modes_cache:
+            e = self.exps[eid].exp
+            x_tr, l = window_position(e)
+            model = build_model(self.params, _op_during(e), dof)
+            self._modes_cache[key] = modal_analysis(model, x_tr, l, check=False)
+        return self._modes_cache[key]
+
+    def _base_scored(self, eid: str) -> dict[tuple[str, int], float]:
+        """``(direction, estimate index) -> f_extra`` of the base model's scored terms."""
+        out = {}
+        for t in self.exps[eid].terms:
+            if t.scored:
+                est = self._estimates[eid][t.direction]
+                i = next(j for j, m in enumerate(est) if m.frequency == t.f_meas)
+                out[(t.direction, i)] = t.f_extra
+        return out
+
+    def matched(self, eid: str, effects: dict, gate: float = MATCH_GATE
+                ) -> dict[tuple[str, int], float]:  # fmt: skip
+        """``(direction, estimate index) -> model frequency [Hz]`` within ``gate``."""
+        from crane_env.estimators import match_modes
+
+        res = self.modes_with(eid, effects)
+        out = {}
+        for d, est in self._estimates[eid].items():
+            for mt in match_modes(est, res, d, rel_tol=gate):
+                i = next(j for j, m in enumerate(est) if m is mt.estimate)
+                out[(d, i)] = mt.model_frequency
+        return out
+
+    def universe(self, eid: str, effects_list: Sequence[dict]) -> list[tuple[str, int]]:
+        """Estimates scored when comparing the models of ``effects_list`` (module docstring)."""
+        keys = set(self._base_scored(eid))
+        for eff in effects_list:
+            if _dof_effects(eff):
+                keys |= set(self.matched(eid, eff))
+        return sorted(keys)
+
+    def freq_residual(self, eid: str, key: tuple[str, int], effects: dict,
+                      nearest: bool = False) -> float:  # fmt: skip
+        """Normalised frequency residual of one estimate for the model with ``effects``.
+
+        ``OUTLIER`` if the model has no mode of that direction within ``MATCH_GATE``
+        (``nearest``: the nearest mode of the direction, no gate, for the fit).
+        """
+        d, i = key
+        s = self._estimates[eid][d][i]
+        if nearest:
+            res = self.modes_with(eid, effects)
+            fm = res.frequency_hz[[j for j in range(res.n_modes) if res.directions[j] == d]]
+            f_m = float(fm[np.argmin(np.abs(np.log(fm / s.frequency)))])
+        else:
+            f_m = self.matched(eid, effects).get(key)
+            if f_m is None:
+                return OUTLIER
+        f_extra = self._base_scored(eid).get(key, 0.0)
+        sf = math.sqrt(s.frequency_std**2 + (FREQ_FLOOR * f_m) ** 2 + f_extra**2)
+        return (s.frequency - f_m) / sf
+
+    def freq_terms(self, ids: Sequence[str], effects_list: Sequence[dict]
+                   ) -> list[np.ndarray]:  # fmt: skip
+        """Frequency residuals of each model of ``effects_list`` on their common universe."""
+        keys = [(eid, k) for eid in ids for k in self.universe(eid, effects_list)]
+        return [np.array([self.freq_residual(eid, k, eff) for eid, k in keys])
+                for eff in effects_list]  # fmt: skip
+
+    def fit_frequencies(self, name: str, fixed: dict) -> dict | None:
+        """Fit frequency extension ``name`` on the calibration split (module docstring)."""
+        from scipy.optimize import least_squares
+
+        ext = get_extension(name)
+        cal = self.split["calibration"]
+        fitted = [p.name for p in ext.fitted]
+        lo = np.array([p.bounds[0] for p in ext.fitted])
+        hi = np.array([p.bounds[1] for p in ext.fitted])
+        defaults = ext.defaults()
+
+        def effects_of(th: np.ndarray) -> dict:
+            th = np.clip(th, lo, hi)  # exp(log(x)) may round just outside
+            vals = {**defaults, **dict(zip(fitted, (float(v) for v in th), strict=True))}
+            return {**fixed, name: vals}
+
+        # log grid fine enough that some point lies within MATCH_GATE of every mode it moves
+        grid = np.geomspace(max(lo[0], 1e-12), hi[0], 97)
+        cands = [effects_of(np.r_[g, np.array([defaults[n] for n in fitted[1:]])]) for g in grid]
+        keys = [(eid, k) for eid in cal for k in self.universe(eid, [fixed, *cands])]
+        if not keys:
+            return None
+
+        def cost(eff):
+            r = np.array([self.freq_residual(eid, k, eff) for eid, k in keys])
+            return float(np.sum(np.minimum(np.abs(r), OUTLIER) ** 2))
+
+        costs = [cost(c) for c in cands]
+        th0 = np.array([cands[int(np.argmin(costs))][name][n] for n in fitted])
+        ul, uh = np.log(lo), np.log(hi)
+        u0 = np.clip(np.log(th0), ul + 1e-9, uh - 1e-9)
+        # refine in log space on the estimates the current point matches (nearest modes),
+        # re-matching until the matched set settles
+        best_keys: list = []
+        for _ in range(3):
+            new = [(eid, k) for eid in cal
+                   for k in self.universe(eid, [effects_of(np.exp(u0))])]  # fmt: skip
+            if new == best_keys:
+                break
+            best_keys = new
+            if not best_keys:
+                return None
+
+            def resid(u, keys=best_keys):
+                eff = effects_of(np.exp(u))
+                return np.array([self.freq_residual(eid, k, eff, nearest=True)
+                                 for eid, k in keys])  # fmt: skip
+
+            sol = least_squares(resid, u0, bounds=(ul, uh), method="trf", diff_step=1e-4,
+                                xtol=1e-10, ftol=1e-10, max_nfev=40, loss="soft_l1",
+                                f_scale=OUTLIER / 2)  # fmt: skip
+            u0 = np.clip(sol.x, ul + 1e-9, uh - 1e-9)
+        th = np.exp(sol.x)
+        r = resid(sol.x)
+        k = len(fitted)
+        J = np.empty((len(r), k))
+        for i in range(k):
+            h = 1e-5 if sol.x[i] + 1e-5 <= uh[i] else -1e-5
+            up = sol.x.copy()
+            up[i] += h
+            J[:, i] = (resid(up) - r) / h
+        keep = np.abs(r) <= OUTLIER
+        Jk, rk = (J[keep], r[keep]) if keep.sum() > k else (J, r)
+        try:
+            cov = np.linalg.inv(Jk.T @ Jk)
+        except np.linalg.LinAlgError:
+            cov = np.linalg.pinv(Jk.T @ Jk)
+        cov *= max(1.0, float(rk @ rk) / max(1, len(rk) - k))
+        std_u = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        vals = effects_of(th)[name]
+        ci = {n: [float(vals[n]), float(vals[n])] for n in vals}
+        std = dict.fromkeys(vals, 0.0)
+        for i, n in enumerate(fitted):  # log-normal interval of the fitted parameters
+            ci[n] = [float(max(lo[i], th[i] * math.exp(-1.959964 * std_u[i]))),
+                     float(min(hi[i], th[i] * math.exp(1.959964 * std_u[i])))]  # fmt: skip
+            std[n] = float(th[i] * std_u[i])
+        fin = effects_of(th)
+        keys = [(eid, kk) for eid in cal for kk in self.universe(eid, [fixed, fin])]
+        r0 = np.array([self.freq_residual(eid, kk, fixed) for eid, kk in keys])
+        r1 = np.array([self.freq_residual(eid, kk, fin) for eid, kk in keys])
+        c_base = float(np.sum(np.minimum(np.abs(r0), OUTLIER) ** 2))
+        c_ext = float(np.sum(np.minimum(np.abs(r1), OUTLIER) ** 2))
+        n_obs = len(keys)
+        return {
+            "effect": name, "values": vals, "ci95": ci, "std": std,
+            "calibration_chi2": {"before": c_base, "after": c_ext, "n": n_obs},
+            "delta_aic": c_ext - c_base + 2 * k,
+            "delta_bic": c_ext - c_base + k * math.log(max(n_obs, 2)), "k": k,
+        }  # fmt: skip
 
     @staticmethod
     def chi2(terms: dict[str, np.ndarray]) -> tuple[float, int]:
@@ -657,6 +852,8 @@ class Diagnosis:
 
         ext = get_extension(name)
         cal = self.split["calibration"]
+        if ext.affects == "frequencies":
+            return self.fit_frequencies(name, fixed)
         if ext.needs and not any(all(self.exps[i].exp.has(c) for c in ext.needs) for i in cal):
             return None
         pnames = [p.name for p in ext.parameters]
@@ -749,7 +946,6 @@ class Diagnosis:
         remaining = list(self.extensions)
         while remaining:
             c0, n0 = self.chi2(self.terms(held, effects))
-            e0 = math.sqrt(c0 / max(n0, 1))
             round_c = []
             for name in remaining:
                 f = self.fit(name, effects)
@@ -760,15 +956,22 @@ class Diagnosis:
                                        " in the calibration split"})  # fmt: skip
                     continue
                 eff = {**effects, name: f["values"]}
-                c1, n1 = self.chi2(self.terms(held, eff))
+                t1 = self.terms(held, eff)
+                c0_, n0_ = c0, n0
+                if get_extension(name).affects == "frequencies":  # common universe
+                    t0 = self.terms(held, effects)
+                    t0["frequency"], t1["frequency"] = self.freq_terms(held, [effects, eff])
+                    c0_, n0_ = self.chi2(t0)
+                c1, n1 = self.chi2(t1)
+                e0_ = math.sqrt(c0_ / max(n0_, 1))
                 e1 = math.sqrt(c1 / max(n1, 1))
                 thr = float(chi2_dist.ppf(SIGNIFICANCE, f["k"]))
-                gain = (e0 - e1) / e0 if e0 > 0 else 0.0
-                ok = (c0 - c1) > thr and f["delta_bic"] < 0 and gain > MIN_GAIN
+                gain = (e0_ - e1) / e0_ if e0_ > 0 else 0.0
+                ok = (c0_ - c1) > thr and f["delta_bic"] < 0 and gain > MIN_GAIN
                 f.update({
                     "on_top_of": sorted(effects), "applicable": True,
-                    "held_out": {"before": e0, "after": e1, "relative_gain": gain,
-                                 "chi2_before": c0, "chi2_after": c1, "n_terms": n1,
+                    "held_out": {"before": e0_, "after": e1, "relative_gain": gain,
+                                 "chi2_before": c0_, "chi2_after": c1, "n_terms": n1,
                                  "threshold_delta_chi2": thr},
                     "significant": bool(ok),
                 })  # fmt: skip
