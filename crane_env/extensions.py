@@ -45,9 +45,10 @@ is frozen, :func:`crane_env.model.frozen_mask`):
     radial frequencies depend on the trolley position (paper Fig. 4). The
     guyed rigid rotation beta then has the guying spring alone: eq. (51)
     lumps the jib's bending into ``c_jy = (1/c_bend + 1/c_g)^-1``; with the
-    bending resolved, beta gets ``c_g`` times the calibration factor
-    ``c_jy / c_jy,nominal`` (from the data-sheet diagnostics; without them
-    ``c_jy`` is kept).
+    bending resolved, beta gets the data sheet's guying stiffness ``c_g``
+    (Section 3, from the parameters' diagnostics; without them ``c_jy`` is
+    kept). A calibration factor of ``c_jy`` (eq. 54 on the base model) is not
+    carried over: it absorbs exactly the bending this extension resolves.
 
 Parameters marked held (``fit=False``) come from the data sheet and are not
 fitted by :mod:`crane_env.identify`.
@@ -284,19 +285,12 @@ def jib_ei_vertical(params: CraneParameters) -> float:
 
 
 def guying_only(params: CraneParameters) -> CraneParameters:
-    """Parameters whose beta spring is the guying alone (module docstring, jib_radial_bending).
-
-    ``c_g`` scaled by the calibration factor ``c_jy / c_jy,nominal`` with the nominal
-    ``c_jy = (1/c_bend + 1/c_g)^-1`` of eq. (51) from the data-sheet diagnostics.
-    """
+    """Parameters whose beta spring is the guying alone (module docstring, jib_radial_bending):
+    ``c_jy = c_g`` of the data sheet (``params.diagnostics["c_g"]``), else unchanged."""
     import dataclasses
 
-    d = params.diagnostics or {}
-    c_g, c_b = d.get("c_g"), d.get("c_jy_bending")
-    if not (c_g and c_b):
-        return params
-    nominal = 1.0 / (1.0 / c_b + 1.0 / c_g)
-    return dataclasses.replace(params, c_jy=c_g * params.c_jy / nominal)
+    c_g = (params.diagnostics or {}).get("c_g")
+    return dataclasses.replace(params, c_jy=float(c_g)) if c_g else params
 
 
 def extra_dofs(params: CraneParameters, effects: Effects):
