@@ -410,10 +410,10 @@ class ExtendedCraneModel(CraneModel):
             kwargs["extra"] = extra
         super().__init__(params, operating_point, dt=dt, **kwargs)
         self.effects = eff
-        self._d_gear = np.zeros((self.n_m, self.n_m))
+        self.gear_damping = np.zeros((self.n_m, self.n_m))
         if "slewing_compliance" in eff:
-            self._d_gear[11, 11] = eff["slewing_compliance"]["d_slew"]  # on delta_s_dot
-            self.D = self.D + self._d_gear
+            self.gear_damping[11, 11] = eff["slewing_compliance"]["d_slew"]  # on delta_s_dot
+            self.D = self.D + self.gear_damping
         self.zeta_s = self.effects.get("structural_damping", {}).get("zeta_s", 0.0)
         self.zeta_p = self.effects.get("pendulum_damping", {}).get("zeta_p", 0.0)
         self.tau = self.effects.get("drive_lag", {}).get("tau", 0.0)
@@ -427,12 +427,12 @@ class ExtendedCraneModel(CraneModel):
         """Damping matrix (n_m, n_m) of the damping extensions at (x_tr, l) [m]:
         modal damping (eq. 40) plus the slewing gear's viscous damping on delta_s_dot."""
         if not self._damped:
-            return self._d_gear.copy()
+            return self.gear_damping.copy()
         key = (round(float(x_tr), 9), round(float(l), 9))
         if key not in self._d_cache:
             basis = modal_damping_basis(self, x_tr, l)
             self._d_cache[key] = (self.zeta_s * basis["structural"]
-                                  + self.zeta_p * basis["pendulum"] + self._d_gear)  # fmt: skip
+                                  + self.zeta_p * basis["pendulum"] + self.gear_damping)  # fmt: skip
         return self._d_cache[key]
 
     def set_damping_position(self, x_tr: float, l: float) -> None:

@@ -137,6 +137,7 @@ class TaskCore:
         dt: float | None = None,
         modal_grid: tuple[int, int] = (8, 8),
         structural_damping: float = 0.01,
+        effects: dict[str, dict[str, float]] | None = None,
     ) -> None:
         if task not in TASKS:
             raise ValueError(f"task must be one of {TASKS}, got {task!r}")
@@ -204,6 +205,13 @@ class TaskCore:
         if not (math.isfinite(structural_damping) and 0.0 <= structural_damping < 1.0):
             raise ValueError(f"structural_damping must be in [0, 1), got {structural_damping}")
         self.structural_damping = float(structural_damping)
+        from crane_env.extensions import DOF_EXTENSIONS, validate_effects
+
+        self.effects = validate_effects(effects)
+        other = sorted(set(self.effects) - set(DOF_EXTENSIONS))
+        if other:  # damping has its own argument; the compiled step applies no drive lag
+            raise ValueError(f"effects {other} are not env options; the env takes the "
+                             f"extensions that add degrees of freedom: {list(DOF_EXTENSIONS)}")
         self.tol_pos = float(position_tolerance)
         self.tol_sway = float(sway_tolerance)
         self.hold_time = float(hold_time)
@@ -269,7 +277,17 @@ class TaskCore:
         params = p.scaled(1.0, **scales)
         op = OperatingPoint(d["payload_mass"], d["hook_mass"], d["sling_length"])
         kw = {} if self.dt is None else {"dt": self.dt}
-        model = CraneModel(params, op, **kw)
+        if self.effects:
+            from crane_env.extensions import build_model
+
+            model = build_model(params, op, self.effects, **kw)
+            if self.dt is None:  # stiff extra DOFs: a divisor of the default step that is stable
+                dt0 = model.dt
+                n = math.ceil(dt0 / model.stable_step(x_start, l_lo) - 1e-9)
+                if n > 1:
+                    model = build_model(params, op, self.effects, dt0 / n)
+        else:
+            model = CraneModel(params, op, **kw)
         l0 = float(np.clip(d["rope_length"], l_lo, l_hi))
         if self.task == "transport":
             target = np.array(
@@ -284,6 +302,7 @@ class TaskCore:
             from crane_env.virtual import apply_damping
 
             apply_damping(model, x_start, l0, {"structural": self.structural_damping})
+            model.D = model.D + getattr(model, "gear_damping", 0.0)  # slewing_compliance
         x = self._initial_state(rng, model, d, x_start, l0)
         rest_t = model.rest_state(gamma=target[0], x_tr=target[1], l=target[2])
         target_point = model.points(rest_t)["payload"]
@@ -351,7 +370,7 @@ class TaskCore:
         x = ep.x
         out = np.empty(len(self.obs_low))
         if self.full_state:
-            out[:26] = x
+            out[:26] = x[:26]  # the base states (extended variant: extra DOFs not observed)
             out[26:29] = ep.target
             out[29:] = (ep.op.payload_mass, ep.op.hook_mass, ep.op.sling_length)
             out[10] = (x[10] - ep.target[0] + math.pi) % (2.0 * math.pi) - math.pi  # gamma error

@@ -43,6 +43,7 @@ class CraneEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         dt: float | None = None,
         modal_grid: tuple[int, int] = (8, 8),
         structural_damping: float = 0.01,
+        effects: dict[str, dict[str, float]] | None = None,
     ) -> None:
         task_kwargs = {
             "randomization": randomization,
@@ -57,6 +58,7 @@ class CraneEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             "dt": dt,
             "modal_grid": modal_grid,
             "structural_damping": structural_damping,
+            "effects": effects,
         }
         EzPickle.__init__(self, render_mode=render_mode, crane=crane, **task_kwargs)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -218,7 +220,10 @@ tower foot [m]; default jib tip and tower top), `position_tolerance` [m],
 (trolley x rope nodes of the interpolated modal basis behind the energy terms,
 over the whole trolley travel and hoist range; default (8, 8), see the README
 for its accuracy), `structural_damping` (modal damping ratio of the structural
-modes, eq. (40), default 0.01; the paper's model itself is undamped).
+modes, eq. (40), default 0.01; the paper's model itself is undamped), `effects`
+(model extensions of issue 6 that add degrees of freedom, by name with their
+parameters, e.g. `{"rope_elasticity": {"ea_per_fall": 2e6}}`; see
+`crane_env.extensions`; `full_state` then still reports the 26 base states).
 
 ## Version History
 
