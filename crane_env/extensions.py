@@ -431,8 +431,8 @@ class ExtendedCraneModel(CraneModel):
         key = (round(float(x_tr), 9), round(float(l), 9))
         if key not in self._d_cache:
             basis = modal_damping_basis(self, x_tr, l)
-            self._d_cache[key] = (self.zeta_s * basis["structural"]
-                                  + self.zeta_p * basis["pendulum"] + self.gear_damping)  # fmt: skip
+            D = self.zeta_s * basis["structural"] + self.zeta_p * basis["pendulum"]
+            self._d_cache[key] = D + self.gear_damping
         return self._d_cache[key]
 
     def set_damping_position(self, x_tr: float, l: float) -> None:
