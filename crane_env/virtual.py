@@ -674,12 +674,41 @@ def add_campaign_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=20.0, metavar="S", help="record length [s]")
     p.add_argument("--sample-rate", type=float, default=50.0, metavar="HZ")
     p.add_argument("--gaps", type=int, default=0, help="gaps (missing rows) per experiment")
+    p.add_argument(
+        "--effect",
+        action="append",
+        default=[],
+        metavar="NAME[:P=V,...]",
+        help="hidden model extension (repeatable), e.g. rope_elasticity:ea_per_fall=2e6; "
+        "names and parameters in crane_env.extensions",
+    )
     p.set_defaults(func=campaign_main)  # fmt: skip
     return p
 
 
+def parse_effects(specs: Sequence[str]) -> dict[str, dict[str, float]]:
+    """``["name:p=v,q=w", "other"]`` -> ``{"name": {"p": v, "q": w}, "other": {}}``."""
+    out: dict[str, dict[str, float]] = {}
+    for spec in specs:
+        name, _, rest = spec.partition(":")
+        vals = {}
+        for item in filter(None, (s.strip() for s in rest.split(","))):
+            k, eq, v = item.partition("=")
+            if not eq:
+                raise ValueError(f"--effect {spec!r}: expected PARAM=VALUE, got {item!r}")
+            vals[k.strip()] = float(v)
+        out[name.strip()] = vals
+    return out
+
+
 def campaign_main(args: argparse.Namespace) -> int:
     """Handler of ``crane-env campaign``: write the campaign, print a one-line summary."""
+    factory = None
+    effects = parse_effects(getattr(args, "effect", []) or [])
+    if effects:
+        from crane_env.extensions import model_factory
+
+        factory = model_factory(effects)
     grid = {}
     for key in ("payload", "trolley", "rope", "sling"):
         v = getattr(args, key, None)
@@ -699,6 +728,7 @@ def campaign_main(args: argparse.Namespace) -> int:
         sample_rate=args.sample_rate,
         damping=_parse_damping(args.damping),
         gaps=args.gaps,
+        model_factory=factory,
     )
     print(f"wrote {len(vc.campaign.experiments)} experiments to {vc.path}")
     return 0
@@ -708,5 +738,6 @@ __all__ = [
     "VirtualCampaign", "make_campaign", "true_modes", "damping_ratios", "apply_damping",
     "operating_grid", "simulate_experiment", "record_columns", "relative_equilibrium",
     "default_factory", "drop_rows", "add_campaign_parser", "campaign_main", "DEFAULT_GRID",
+    "parse_effects",
     "DEFAULT_NOISE", "DEFAULT_BIAS", "ModelFactory",
 ]  # fmt: skip

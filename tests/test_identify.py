@@ -10,9 +10,8 @@ import shutil
 import numpy as np
 import pytest
 
-from crane_env.campaign import CampaignError
+from crane_env.campaign import CampaignError, read_campaign
 from crane_env.extensions import (
-    NOT_AVAILABLE,
     REGISTRY,
     ExtendedCraneModel,
     available_extensions,
@@ -26,9 +25,13 @@ from crane_env.identify import IdentificationError, add_identify_parser, identif
 from crane_env.parameters import OperatingPoint
 from crane_env.virtual import make_campaign
 
-#: magnitude range of each hidden effect's main parameter (drawn from the seed)
+#: magnitude range of each hidden effect's main parameter (drawn from the seed). The rope
+#: is soft (EA per fall of a fibre rope; a 12 mm steel rope has ~5e6 N): a stiffer rope
+#: moves the jib's radial mode by < 1 % and puts its bounce mode above what the records
+#: resolve, so the diagnosis rightly finds nothing (README, "Model extensions").
 RANGES = {"structural_damping": (0.01, 0.03), "pendulum_damping": (0.015, 0.04),
-          "drive_lag": (0.2, 0.6)}  # fmt: skip
+          "drive_lag": (0.2, 0.6), "rope_elasticity": (0.6e6, 1.5e6),
+          "slewing_compliance": (2e7, 6e7), "jib_radial_bending": (0.3, 0.7)}  # fmt: skip
 
 
 def hidden_campaign(path, seed: int, names: tuple[str, ...]):
@@ -67,18 +70,29 @@ def _check_found(report: dict, effects: dict) -> None:
 
 
 # ================================================================= registry
-def test_registry_names_and_unavailable(params):
-    assert set(REGISTRY) == {"structural_damping", "pendulum_damping", "rope_elasticity",
-                             "slewing_compliance", "jib_radial_bending", "drive_lag"}  # fmt: skip
-    assert available_extensions() == ["structural_damping", "pendulum_damping", "drive_lag"]
+def test_registry_names_and_extended_models(params):
+    names = ["structural_damping", "pendulum_damping", "drive_lag", "rope_elasticity",
+             "slewing_compliance", "jib_radial_bending"]  # fmt: skip
+    assert set(REGISTRY) == set(names)
+    assert available_extensions() == names
     op = OperatingPoint(600.0, 150.0, 2.0)
     for name in ("rope_elasticity", "slewing_compliance", "jib_radial_bending"):
-        with pytest.raises(NotImplementedError, match="extra degrees of freedom"):
-            get_extension(name).build(params, op)
-        with pytest.raises(NotImplementedError, match=NOT_AVAILABLE):
-            model_factory({name: {}})
-        with pytest.raises(NotImplementedError):
-            identify("unused", extensions=[name])
+        ext = get_extension(name)
+        assert ext.affects == "frequencies" and ext.fitted[0].name == ext.main_parameter
+        m = ext.build(params, op)
+        assert isinstance(m, ExtendedCraneModel) and m.n_m == 13
+        free = {"rope_elasticity": 10, "slewing_compliance": 11, "jib_radial_bending": 12}[name]
+        assert list(np.flatnonzero(~m.frozen[10:]) + 10) == [free]
+        assert model_factory({name: {}})(params, op).n_x == 32
+    # the reeving default and the held data-sheet parameters
+    rope = get_extension("rope_elasticity")
+    assert [p.name for p in rope.fitted] == ["ea_per_fall"]
+    assert rope.defaults()["n_falls"] == params.rope_falls
+    assert rope.defaults()["ea_per_fall"] * params.rope_falls == pytest.approx(params.rope_ea)
+    # jib bending: beta is held by the guying alone (eq. 51 without the lumped bending)
+    jib = get_extension("jib_radial_bending").build(params, op)
+    assert jib.params.c_jy == pytest.approx(params.diagnostics["c_g"])
+    assert jib.params.c_jy > params.c_jy
     with pytest.raises(KeyError, match="unknown extension"):
         get_extension("wind")
     with pytest.raises(ValueError, match="outside its bounds"):
@@ -128,11 +142,33 @@ def test_extended_model_damping_and_lag(params):
 
 # =============================================================== diagnosis
 @pytest.mark.parametrize("name,seed", [("structural_damping", 11), ("pendulum_damping", 12),
-                                       ("drive_lag", 13)])  # fmt: skip
+                                       ("drive_lag", 13), ("rope_elasticity", 42),
+                                       ("slewing_compliance", 41),
+                                       ("jib_radial_bending", 14)])  # fmt: skip
 def test_hidden_effect_is_named(tmp_path, name, seed):
     vc, effects = hidden_campaign(tmp_path / "c", seed, (name,))
     res = identify(vc.path)  # from the files alone
     _check_found(res.report, effects)
+
+
+def test_campaign_cli_hides_an_effect(tmp_path):
+    from crane_env.virtual import add_campaign_parser, parse_effects
+
+    assert parse_effects(["slewing_compliance:c_slew=4e7,d_slew=0", "drive_lag"]) == {
+        "slewing_compliance": {"c_slew": 4e7, "d_slew": 0.0}, "drive_lag": {}}  # fmt: skip
+    with pytest.raises(ValueError, match="PARAM=VALUE"):
+        parse_effects(["rope_elasticity:ea_per_fall"])
+    ap = argparse.ArgumentParser()
+    add_campaign_parser(ap.add_subparsers(dest="command"))
+    cols = {}
+    for key, extra in (("base", []), ("soft", ["--effect", "slewing_compliance:c_slew=4e7"])):
+        args = ap.parse_args(["campaign", "--out", str(tmp_path / key), "--payload", "600",
+                              "--trolley", "30", "--rope", "10", "--excitations", "free_decay",
+                              "--duration", "4", "--noise", "0", *extra])  # fmt: skip
+        assert args.func(args) == 0
+        cols[key] = read_campaign(tmp_path / key).experiments[0].column("tower_gyro_z")
+    # same seed, same kick energies: the soft slewing gear shows in the torsion rate
+    assert np.max(np.abs(cols["soft"] - cols["base"])) > 0.1 * np.max(np.abs(cols["base"]))
 
 
 def test_two_hidden_effects_are_both_named(tmp_path):
