@@ -28,7 +28,9 @@
    extensions" below). Greedy forward selection: the candidate with the lowest
    held-out error is accepted if it lowers the held-out chi-square by more
    than the ``SIGNIFICANCE`` quantile of chi-square(k) *and* improves the BIC
-   on the calibration split; then the others are tried on top of it.
+   on the calibration split; then the others are tried on top of it. A
+   candidate that does not improve the calibration BIC is not scored on the
+   held-out split (it cannot be accepted).
 
 Frequency extensions (``affects == "frequencies"``: rope_elasticity,
 slewing_compliance, jib_radial_bending) add modes and move modes beyond the
@@ -955,6 +957,12 @@ class Diagnosis:
                                        "reason": f"needs columns {list(get_extension(name).needs)}"
                                        " in the calibration split"})  # fmt: skip
                     continue
+                if f["delta_bic"] >= 0:  # cannot be accepted: not scored on the held-out split
+                    f.update({"on_top_of": sorted(effects), "applicable": True,
+                              "held_out": None, "significant": False,
+                              "reason": "no calibration gain (dBIC >= 0)"})  # fmt: skip
+                    candidates.append(f)
+                    continue
                 eff = {**effects, name: f["values"]}
                 t1 = self.terms(held, eff)
                 c0_, n0_ = c0, n0
@@ -1224,6 +1232,10 @@ def markdown_report(res: IdentifyResult) -> str:
             continue
         pv = ", ".join(f"{n} = {v:.4g}" for n, v in c["values"].items())
         h = c["held_out"]
+        if h is None:
+            L.append(f"| {c['effect']} | {on} | {pv} | not scored: {c['reason']} | | "
+                     f"{c['delta_aic']:.1f} | {c['delta_bic']:.1f} | no |")  # fmt: skip
+            continue
         L.append(f"| {c['effect']} | {on} | {pv} | {h['before']:.3g} -> {h['after']:.3g} | "
                  f"{100 * h['relative_gain']:.1f} % | {c['delta_aic']:.1f} | "
                  f"{c['delta_bic']:.1f} | {'yes' if c['significant'] else 'no'} |")  # fmt: skip
