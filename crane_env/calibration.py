@@ -111,10 +111,10 @@ class CalibrationResult:
 
 
 # ============================================================ measurements
-def _modal(params: CraneParameters, m: FrequencyMeasurement):
+def _modal(params: CraneParameters, m: FrequencyMeasurement, factory=CraneModel):
     from crane_env.modal import modal_analysis
 
-    model = CraneModel(params, m.operating_point())
+    model = factory(params, m.operating_point())
     return modal_analysis(model, m.trolley_position, m.rope_length, check=False)
 
 
@@ -245,6 +245,7 @@ def calibrate(
     absolute_sigma: bool | None = None,
     default_rel_std: float = 0.01,
     sensitivity_tol: float = 1e-3,
+    model_factory=None,
 ) -> CalibrationResult:
     """Calibrate structural stiffness factors to measured frequencies (eq. 54).
 
@@ -271,6 +272,10 @@ def calibrate(
         Factors to which no residual is sensitive (relative Jacobian column
         norm below this, e.g. no measured mode depends on them) are held at
         their start value with a ``UserWarning``.
+    model_factory
+        ``(params, operating point) -> CraneModel`` (default :class:`CraneModel`),
+        e.g. a model with extensions (:func:`crane_env.extensions.model_factory`)
+        for a joint calibration; ``"frequency"`` method only.
 
     Returns
     -------
@@ -287,6 +292,9 @@ def calibrate(
         raise CalibrationError(f"unknown stiffness name(s) {sorted(unknown)}; {STIFFNESS_NAMES}")
     if method not in ("frequency", "determinant"):
         raise CalibrationError(f"method must be 'frequency' or 'determinant', got {method!r}")
+    factory = CraneModel if model_factory is None else model_factory
+    if model_factory is not None and method != "frequency":
+        raise CalibrationError("a model_factory needs method='frequency'")
     meas = list(measurements)
     if not meas:
         raise CalibrationError("no measured structural frequencies to calibrate to")
@@ -320,7 +328,7 @@ def calibrate(
     p_start = _scaled(params, names, k0, {})
     kinds: list[tuple[int, str]] = []
     for _, js in groups.items():
-        res = _modal(p_start, meas[js[0]])
+        res = _modal(p_start, meas[js[0]], factory)
         for j in js:
             m = meas[j]
             kinds.append((j, m.kind or res.kinds[_nearest(res, m, STRUCTURAL_KINDS)]))
@@ -330,7 +338,7 @@ def calibrate(
     def update_scale(p: CraneParameters) -> None:
         """s_j = |prod over the other modes (1 - w_j^2 / w_i^2)| at parameters p."""
         for _, js in groups.items():
-            res = _modal(p, meas[js[0]])
+            res = _modal(p, meas[js[0]], factory)
             for j in js:
                 K, M = _block(res, meas[j].direction)
                 w2 = np.sort(np.linalg.eigvals(np.linalg.solve(M, K)).real)
@@ -346,7 +354,7 @@ def calibrate(
         f = np.empty(len(meas))
         results = []
         for _, js in groups.items():
-            res = _modal(p, meas[js[0]])
+            res = _modal(p, meas[js[0]], factory)
             results.append((js, res))
             for j in js:
                 f[j] = res.frequency_hz[_nearest(res, meas[j], (kind_of[j],))]
@@ -361,7 +369,7 @@ def calibrate(
             return (f - f_meas) / sig
         r = np.empty(len(meas))
         for _, js in groups.items():
-            res = _modal(p, meas[js[0]])
+            res = _modal(p, meas[js[0]], factory)
             for j in js:
                 K, M = _block(res, meas[j].direction)
                 r[j] = _det_ratio(K, M, 2 * np.pi * meas[j].frequency) / scale[j]

@@ -81,6 +81,7 @@ linear-model modes at the window position (:func:`crane_env.estimators.window_po
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -359,6 +360,9 @@ class Diagnosis:
         self._estimates: dict[str, dict[str, list]] = {}
         self._replay_cache: dict[tuple, ReplayResult | None] = {}
         self._modes_cache: dict[tuple, object] = {}
+        self._ptoken = 0  # identifies self.params in the caches (joint calibrations swap it)
+        self._n_tokens = 1
+        self._joint: dict[str, tuple] = {}  # extension -> (params, token, calibration) of its fit
 
     # ------------------------------------------------------------ estimates
     def estimate(self) -> None:
@@ -501,7 +505,7 @@ class Diagnosis:
     # ---------------------------------------------------------------- replay
     def replay(self, eid: str, effects: dict) -> ReplayResult | None:
         """Time-domain replay of one experiment with ``effects`` (cached)."""
-        key = (eid, json.dumps(effects, sort_keys=True))
+        key = (eid, json.dumps(effects, sort_keys=True), self._ptoken)
         if key not in self._replay_cache:
             self._replay_cache[key] = self._replay(self.exps[eid], effects)
         return self._replay_cache[key]
@@ -679,7 +683,7 @@ class Diagnosis:
         from crane_env.modal import modal_analysis
 
         dof = _dof_effects(effects)
-        key = (eid, json.dumps(dof, sort_keys=True))
+        key = (eid, json.dumps(dof, sort_keys=True), self._ptoken)
         if key not in self._modes_cache:
             e = self.exps[eid].exp
             x_tr, l = window_position(e)
@@ -746,7 +750,84 @@ class Diagnosis:
         return [np.array([self.freq_residual(eid, k, eff) for eid, k in keys])
                 for eff in effects_list]  # fmt: skip
 
+    @contextlib.contextmanager
+    def using(self, params: CraneParameters, token: int):
+        """Evaluate with other base parameters (``token`` names them in the caches)."""
+        saved = self.params, self._ptoken
+        self.params, self._ptoken = params, token
+        try:
+            yield
+        finally:
+            self.params, self._ptoken = saved
+
+    def joint_calibration(self, dof: dict):
+        """Eq. (54) on the calibration split with the DOF extensions ``dof`` in the model.
+
+        The base calibration (without them) absorbs part of what they do, e.g. a soft
+        rope's shift of the jib's radial mode; returns ``(params, calibration)`` or None.
+        """
+        from crane_env.calibration import CalibrationError, FrequencyMeasurement, calibrate
+        from crane_env.estimators import STRUCTURAL_KINDS, match_modes, window_position
+
+        meas = []
+        for eid in self.split["calibration"]:
+            e = self.exps[eid].exp
+            res = self.modes_with(eid, dof)
+            op = _op_during(e)
+            x_tr, l = window_position(e)
+            for d, est in self._estimates[eid].items():
+                for mt in match_modes(est, res, d, kinds=STRUCTURAL_KINDS, rel_tol=0.25):
+                    s = mt.estimate
+                    meas.append(FrequencyMeasurement(
+                        op.payload_mass, op.hook_mass, op.sling_length, l, x_tr, d,
+                        s.frequency, s.frequency_std, mt.kind, eid))  # fmt: skip
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                cal = calibrate(self.nominal, meas,
+                                model_factory=lambda p, o: build_model(p, o, dof))  # fmt: skip
+        except CalibrationError:
+            return None
+        return cal.params, cal
+
     def fit_frequencies(self, name: str, fixed: dict) -> dict | None:
+        """Fit a frequency extension, then re-calibrate eq. (54) jointly with it and refit.
+
+        Module docstring; the joint parameters are kept in ``self._joint[name]`` and
+        become the diagnosis' parameters when the extension is accepted.
+        """
+        f = self._fit_frequencies(name, fixed)
+        if f is None or self.calibration is None:
+            return f
+        joint = self.joint_calibration(_dof_effects({**fixed, name: f["values"]}))
+        if joint is None:
+            return f
+        token = self._n_tokens
+        self._n_tokens += 1
+        with self.using(joint[0], token):
+            g = self._fit_frequencies(name, fixed, start=f["values"])
+        if g is None:
+            return f
+        # chi2 before: base with the base calibration, after: joint calibration + extension
+        cal = self.split["calibration"]
+        keys = {eid: self.universe(eid, [fixed]) for eid in cal}
+        with self.using(joint[0], token):
+            for eid in cal:
+                keys[eid] = sorted(set(keys[eid]) | set(self.matched(eid, {**fixed, name:
+                                                                           g["values"]})))
+            r1 = [self.freq_residual(eid, k, {**fixed, name: g["values"]})
+                  for eid in cal for k in keys[eid]]  # fmt: skip
+        r0 = [self.freq_residual(eid, k, fixed) for eid in cal for k in keys[eid]]
+        c0 = float(np.sum(np.minimum(np.abs(r0), OUTLIER) ** 2))
+        c1 = float(np.sum(np.minimum(np.abs(r1), OUTLIER) ** 2))
+        k, n = g["k"] + len(joint[1].factors), len(r0)
+        g.update({"calibration_chi2": {"before": c0, "after": c1, "n": n},
+                  "delta_aic": c1 - c0 + 2 * k, "delta_bic": c1 - c0 + k * math.log(max(n, 2)),
+                  "joint_calibration": joint[1].to_dict()})  # fmt: skip
+        self._joint[name] = (joint[0], token)
+        return g
+
+    def _fit_frequencies(self, name: str, fixed: dict, start: dict | None = None) -> dict | None:
         """Fit frequency extension ``name`` on the calibration split (module docstring)."""
         from scipy.optimize import least_squares
 
@@ -763,18 +844,21 @@ class Diagnosis:
             return {**fixed, name: vals}
 
         # log grid fine enough that some point lies within MATCH_GATE of every mode it moves
-        grid = np.geomspace(max(lo[0], 1e-12), hi[0], 97)
-        cands = [effects_of(np.r_[g, np.array([defaults[n] for n in fitted[1:]])]) for g in grid]
-        keys = [(eid, k) for eid in cal for k in self.universe(eid, [fixed, *cands])]
-        if not keys:
-            return None
+        if start is not None:  # refit from a previous solution (joint calibration)
+            th0 = np.array([start[n] for n in fitted])
+        else:
+            grid = np.geomspace(max(lo[0], 1e-12), hi[0], 97)
+            cands = [effects_of(np.r_[g, [defaults[n] for n in fitted[1:]]]) for g in grid]
+            keys = [(eid, k) for eid in cal for k in self.universe(eid, [fixed, *cands])]
+            if not keys:
+                return None
 
-        def cost(eff):
-            r = np.array([self.freq_residual(eid, k, eff) for eid, k in keys])
-            return float(np.sum(np.minimum(np.abs(r), OUTLIER) ** 2))
+            def cost(eff):
+                r = np.array([self.freq_residual(eid, k, eff) for eid, k in keys])
+                return float(np.sum(np.minimum(np.abs(r), OUTLIER) ** 2))
 
-        costs = [cost(c) for c in cands]
-        th0 = np.array([cands[int(np.argmin(costs))][name][n] for n in fitted])
+            costs = [cost(c) for c in cands]
+            th0 = np.array([cands[int(np.argmin(costs))][name][n] for n in fitted])
         ul, uh = np.log(lo), np.log(hi)
         u0 = np.clip(np.log(th0), ul + 1e-9, uh - 1e-9)
         # refine in log space on the estimates the current point matches (nearest modes),
@@ -964,12 +1048,22 @@ class Diagnosis:
                     candidates.append(f)
                     continue
                 eff = {**effects, name: f["values"]}
-                t1 = self.terms(held, eff)
                 c0_, n0_ = c0, n0
                 if get_extension(name).affects == "frequencies":  # common universe
                     t0 = self.terms(held, effects)
-                    t0["frequency"], t1["frequency"] = self.freq_terms(held, [effects, eff])
+                    pj = self._joint.get(name, (self.params, self._ptoken))
+                    keys = {eid: self.universe(eid, [effects]) for eid in held}
+                    with self.using(*pj):
+                        t1 = self.terms(held, eff)
+                        for eid in held:
+                            keys[eid] = sorted(set(keys[eid]) | set(self.matched(eid, eff)))
+                        t1["frequency"] = np.array([self.freq_residual(eid, k, eff)
+                                                    for eid in held for k in keys[eid]])
+                    t0["frequency"] = np.array([self.freq_residual(eid, k, effects)
+                                                for eid in held for k in keys[eid]])
                     c0_, n0_ = self.chi2(t0)
+                else:
+                    t1 = self.terms(held, eff)
                 c1, n1 = self.chi2(t1)
                 e0_ = math.sqrt(c0_ / max(n0_, 1))
                 e1 = math.sqrt(c1 / max(n1, 1))
@@ -990,6 +1084,9 @@ class Diagnosis:
                 break
             b = min(best, key=lambda f: (f["held_out"]["chi2_after"], f["delta_bic"]))
             effects = {**effects, b["effect"]: b["values"]}
+            if b["effect"] in self._joint:  # the joint calibration becomes the diagnosis'
+                self.params, self._ptoken = self._joint.pop(b["effect"])
+                self.notes.append(f"{b['effect']}: stiffnesses re-calibrated (eq. 54) with it")
             findings.append(b)
             remaining.remove(b["effect"])
         return findings, effects, candidates
