@@ -796,38 +796,76 @@ class Diagnosis:
         Module docstring; the joint parameters are kept in ``self._joint[name]`` and
         become the diagnosis' parameters when the extension is accepted.
         """
-        f = self._fit_frequencies(name, fixed)
-        if f is None or self.calibration is None:
-            return f
-        joint = self.joint_calibration(_dof_effects({**fixed, name: f["values"]}))
-        if joint is None:
-            return f
-        token = self._n_tokens
-        self._n_tokens += 1
-        with self.using(joint[0], token):
-            g = self._fit_frequencies(name, fixed, start=f["values"])
-        if g is None:
-            return f
-        # chi2 before: base with the base calibration, after: joint calibration + extension
-        cal = self.split["calibration"]
-        keys = {eid: self.universe(eid, [fixed]) for eid in cal}
-        with self.using(joint[0], token):
-            for eid in cal:
-                keys[eid] = sorted(set(keys[eid]) | set(self.matched(eid, {**fixed, name:
-                                                                           g["values"]})))
-            r1 = [self.freq_residual(eid, k, {**fixed, name: g["values"]})
-                  for eid in cal for k in keys[eid]]  # fmt: skip
-        r0 = [self.freq_residual(eid, k, fixed) for eid in cal for k in keys[eid]]
-        c0 = float(np.sum(np.minimum(np.abs(r0), OUTLIER) ** 2))
-        c1 = float(np.sum(np.minimum(np.abs(r1), OUTLIER) ** 2))
-        k, n = g["k"] + len(joint[1].factors), len(r0)
-        g.update({"calibration_chi2": {"before": c0, "after": c1, "n": n},
-                  "delta_aic": c1 - c0 + 2 * k, "delta_bic": c1 - c0 + k * math.log(max(n, 2)),
-                  "joint_calibration": joint[1].to_dict()})  # fmt: skip
-        self._joint[name] = (joint[0], token)
-        return g
+        starts = self._grid_starts(name, fixed)
+        if not starts:
+            return None
+        if self.calibration is None:
+            return self._fit_frequencies(name, fixed, start=starts[0])
+        best, best_gain = None, math.inf
+        # the base calibration may have absorbed part of the effect, so the best grid point
+        # without it need not be the best with it: every local minimum of the scan is refitted
+        for st in starts:
+            f = self._fit_frequencies(name, fixed, start=st)
+            if f is None:
+                continue
+            joint = self.joint_calibration(_dof_effects({**fixed, name: f["values"]}))
+            if joint is None:
+                if f["calibration_chi2"]["after"] - f["calibration_chi2"]["before"] < best_gain:
+                    best = f
+                    best_gain = f["calibration_chi2"]["after"] - f["calibration_chi2"]["before"]
+                continue
+            token = self._n_tokens
+            self._n_tokens += 1
+            with self.using(joint[0], token):
+                g = self._fit_frequencies(name, fixed, start=f["values"])
+            if g is None:
+                continue
+            # chi2 before: base with the base calibration; after: joint calibration + extension
+            cal = self.split["calibration"]
+            eff = {**fixed, name: g["values"]}
+            keys = {eid: self.universe(eid, [fixed]) for eid in cal}
+            with self.using(joint[0], token):
+                for eid in cal:
+                    keys[eid] = sorted(set(keys[eid]) | set(self.matched(eid, eff)))
+                r1 = [self.freq_residual(eid, k, eff) for eid in cal for k in keys[eid]]
+            r0 = [self.freq_residual(eid, k, fixed) for eid in cal for k in keys[eid]]
+            c0 = float(np.sum(np.minimum(np.abs(r0), OUTLIER) ** 2))
+            c1 = float(np.sum(np.minimum(np.abs(r1), OUTLIER) ** 2))
+            k, n = g["k"] + len(joint[1].factors), len(r0)
+            g.update({"calibration_chi2": {"before": c0, "after": c1, "n": n},
+                      "delta_aic": c1 - c0 + 2 * k,
+                      "delta_bic": c1 - c0 + k * math.log(max(n, 2)),
+                      "joint_calibration": joint[1].to_dict()})  # fmt: skip
+            if c1 - c0 < best_gain:
+                best, best_gain = g, c1 - c0
+                self._joint[name] = (joint[0], token)
+        if best is not None and "joint_calibration" not in best:
+            self._joint.pop(name, None)
+        return best
 
-    def _fit_frequencies(self, name: str, fixed: dict, start: dict | None = None) -> dict | None:
+    def _grid_starts(self, name: str, fixed: dict, n_starts: int = 3) -> list[dict]:
+        """Local minima of a log-grid scan of the main parameter (lowest cost first)."""
+        ext = get_extension(name)
+        cal = self.split["calibration"]
+        fitted = [p.name for p in ext.fitted]
+        lo, hi = ext.fitted[0].bounds
+        defaults = ext.defaults()
+        # fine enough that some point lies within MATCH_GATE of every mode it moves
+        grid = np.geomspace(max(lo, 1e-12), hi, 97)
+        cands = [{**defaults, fitted[0]: float(g)} for g in grid]
+        effs = [{**fixed, name: c} for c in cands]
+        keys = [(eid, k) for eid in cal for k in self.universe(eid, [fixed, *effs])]
+        if not keys:
+            return []
+        costs = np.array([float(np.sum(np.minimum(np.abs(
+            [self.freq_residual(eid, k, e) for eid, k in keys]), OUTLIER) ** 2))
+            for e in effs])  # fmt: skip
+        c = np.r_[np.inf, costs, np.inf]
+        minima = [i for i in range(len(costs)) if c[i + 1] < c[i] and c[i + 1] <= c[i + 2]]
+        minima.sort(key=lambda i: costs[i])
+        return [cands[i] for i in minima[:n_starts]] or [cands[int(np.argmin(costs))]]
+
+    def _fit_frequencies(self, name: str, fixed: dict, start: dict) -> dict | None:
         """Fit frequency extension ``name`` on the calibration split (module docstring)."""
         from scipy.optimize import least_squares
 
@@ -844,21 +882,7 @@ class Diagnosis:
             return {**fixed, name: vals}
 
         # log grid fine enough that some point lies within MATCH_GATE of every mode it moves
-        if start is not None:  # refit from a previous solution (joint calibration)
-            th0 = np.array([start[n] for n in fitted])
-        else:
-            grid = np.geomspace(max(lo[0], 1e-12), hi[0], 97)
-            cands = [effects_of(np.r_[g, [defaults[n] for n in fitted[1:]]]) for g in grid]
-            keys = [(eid, k) for eid in cal for k in self.universe(eid, [fixed, *cands])]
-            if not keys:
-                return None
-
-            def cost(eff):
-                r = np.array([self.freq_residual(eid, k, eff) for eid, k in keys])
-                return float(np.sum(np.minimum(np.abs(r), OUTLIER) ** 2))
-
-            costs = [cost(c) for c in cands]
-            th0 = np.array([cands[int(np.argmin(costs))][name][n] for n in fitted])
+        th0 = np.array([start[n] for n in fitted])
         ul, uh = np.log(lo), np.log(hi)
         u0 = np.clip(np.log(th0), ul + 1e-9, uh - 1e-9)
         # refine in log space on the estimates the current point matches (nearest modes),
