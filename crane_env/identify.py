@@ -362,6 +362,8 @@ class Diagnosis:
         self._modes_cache: dict[tuple, object] = {}
         self._ptoken = 0  # identifies self.params in the caches (joint calibrations swap it)
         self._n_tokens = 1
+        self._matched_cache: dict[tuple, dict] = {}
+        self._scored_cache: dict[str, dict] = {}
         self._joint: dict[str, tuple] = {}  # extension -> (params, token, calibration) of its fit
 
     # ------------------------------------------------------------ estimates
@@ -437,6 +439,7 @@ class Diagnosis:
         """Modal terms of every experiment against the calibrated base model."""
         from crane_env.estimators import match_modes, window_position
 
+        self._scored_cache.clear()
         for eid, ed in self.exps.items():
             e = ed.exp
             res = self._modal(self.params, e)
@@ -693,7 +696,9 @@ class Diagnosis:
 
     def _base_scored(self, eid: str) -> dict[tuple[str, int], float]:
         """``(direction, estimate index) -> f_extra`` of the base model's scored terms."""
-        out = {}
+        if eid in self._scored_cache:
+            return self._scored_cache[eid]
+        out = self._scored_cache[eid] = {}
         for t in self.exps[eid].terms:
             if t.scored:
                 est = self._estimates[eid][t.direction]
@@ -706,8 +711,11 @@ class Diagnosis:
         """``(direction, estimate index) -> model frequency [Hz]`` within ``gate``."""
         from crane_env.estimators import match_modes
 
+        key = (eid, json.dumps(_dof_effects(effects), sort_keys=True), self._ptoken, gate)
+        if key in self._matched_cache:
+            return self._matched_cache[key]
         res = self.modes_with(eid, effects)
-        out = {}
+        out = self._matched_cache[key] = {}
         for d, est in self._estimates[eid].items():
             for mt in match_modes(est, res, d, rel_tol=gate):
                 i = next(j for j, m in enumerate(est) if m is mt.estimate)
