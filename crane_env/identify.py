@@ -39,10 +39,15 @@ Their frequency terms run over a common *universe* of estimates: the base
 model's scored terms plus every estimate that the compared models match
 within ``MATCH_GATE`` (modes of the model with the effects at the window
 position); an estimate a model does not match counts as an ``OUTLIER`` miss
-for that model. Fit: coarse scan of the main parameter (log grid over its
-bounds, universe over all grid points), then least squares in the log of the
-fitted parameters from the best grid point (robust loss, nearest-mode
-residuals); held parameters (``fit=False``, data sheet) are not fitted.
+for that model. Fit: scan of the main parameter (log grid over its bounds,
+universe over all grid points); from each of the lowest local minima, least
+squares in the log of the fitted parameters (robust loss, nearest-mode
+residuals), then the eq. (54) stiffness factors re-calibrated *with* the
+extension (the base calibration may have absorbed part of the effect, e.g. a
+soft rope's shift of the jib's radial mode) and the extension refitted; the
+start with the largest calibration gain wins, and its joint stiffnesses
+become the diagnosis' parameters if the extension is accepted. Held
+parameters (``fit=False``, data sheet) are not fitted.
 
 Held-out error. Every comparison is a normalised residual ``r``:
 
