@@ -49,7 +49,7 @@ STATUS_TEXT = {OK: "ok", NONFINITE: "non-finite state", NOT_PD: "singular mass m
 BLOWUP_BOUND = 50.0
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def cholesky_solve(A, b, n):
     """Solve A x = b in place (b <- x) for SPD A (lower triangle overwritten).
 
@@ -99,7 +99,7 @@ def gather(x, q, qd):
         qd[N_Q + i] = x[N_X + ne + i]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def freeze(M, rhs, frozen):
     """Remove the frozen DOFs from ``M x = rhs`` (in place): their rows and columns of M
     become those of the identity and their right-hand side zero, so ``x_i = 0``.
@@ -130,12 +130,21 @@ def accel_m(variant, q, qd, qdd_a, p, D, frozen, M, B, k, out):
     """
     rhs_terms(variant, q, qd, p, M, B, k)
     n_m = M.shape[0]
+    if n_m == N_M:  # base variant: compile-time sizes (the loops unroll)
+        return _solve_m(M, B, k, qd, qdd_a, D, frozen, out, N_M)
+    return _solve_m(M, B, k, qd, qdd_a, D, frozen, out, n_m)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _solve_m(M, B, k, qd, qdd_a, D, frozen, out, n_m):
     for i in range(n_m):
         s = -k[i]
         for j in range(N_A):
             s += B[i, j] * qdd_a[j]
-        for j in range(n_m):
-            s -= D[i, j] * qd[j if j < N_M else j + N_A]
+        for j in range(N_M):
+            s -= D[i, j] * qd[j]
+        for j in range(N_M, n_m):  # extra DOFs follow q_a in the kernel order
+            s -= D[i, j] * qd[j + N_A]
         out[i] = s
     freeze(M, out, frozen)
     return cholesky_solve(M, out, n_m)
@@ -143,10 +152,16 @@ def accel_m(variant, q, qd, qdd_a, p, D, frozen, M, B, k, out):
 
 @njit(cache=True, nogil=True)
 def derivative(variant, x, a, p, D, frozen, q, qd, M, B, k, qddm, dx):
-    """dx/dt of the state for constant drive accelerations ``a`` (3)."""
-    gather(x, q, qd)
-    ok = accel_m(variant, q, qd, a, p, D, frozen, M, B, k, qddm)
+    """dx/dt of the state for constant drive accelerations ``a`` (3).
+
+    ``q``, ``qd`` are work arrays for the kernel-order coordinates (extended variant).
+    """
     ne = n_extra(x)
+    if ne == 0:  # base layout: the kernel order is the state's (no copy)
+        ok = accel_m(variant, x[:N_Q], x[N_Q:], a, p, D, frozen, M, B, k, qddm)
+    else:
+        gather(x, q, qd)
+        ok = accel_m(variant, q, qd, a, p, D, frozen, M, B, k, qddm)
     for i in range(N_Q):
         dx[i] = x[N_Q + i]
     for i in range(N_M):
