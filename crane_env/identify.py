@@ -940,8 +940,9 @@ class Diagnosis:
         ci = {n: [float(vals[n]), float(vals[n])] for n in vals}
         std = dict.fromkeys(vals, 0.0)
         for i, n in enumerate(fitted):  # log-normal interval of the fitted parameters
-            ci[n] = [float(max(lo[i], th[i] * math.exp(-1.959964 * std_u[i]))),
-                     float(min(hi[i], th[i] * math.exp(1.959964 * std_u[i])))]  # fmt: skip
+            z = min(1.959964 * std_u[i], 50.0)  # an unidentifiable parameter spans its bounds
+            ci[n] = [float(max(lo[i], th[i] * math.exp(-z))),
+                     float(min(hi[i], th[i] * math.exp(z)))]  # fmt: skip
             std[n] = float(th[i] * std_u[i])
         fin = effects_of(th)
         keys = [(eid, kk) for eid in cal for kk in self.universe(eid, [fixed, fin])]
