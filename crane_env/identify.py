@@ -25,10 +25,30 @@ per-experiment work and the extension fits out as Ray tasks, same report):
    is fitted (base stiffnesses held) on the calibration split -- modal
    damping extensions to the identified damping ratios, ``drive_lag`` to the
    replay of the experiments with drive commands -- and scored on the
-   held-out split. Greedy forward selection: the candidate with the lowest
+   held-out split (extensions with new degrees of freedom: see "Frequency
+   extensions" below). Greedy forward selection: the candidate with the lowest
    held-out error is accepted if it lowers the held-out chi-square by more
    than the ``SIGNIFICANCE`` quantile of chi-square(k) *and* improves the BIC
-   on the calibration split; then the others are tried on top of it.
+   on the calibration split; then the others are tried on top of it. A
+   candidate that does not improve the calibration BIC is not scored on the
+   held-out split (it cannot be accepted).
+
+Frequency extensions (``affects == "frequencies"``: rope_elasticity,
+slewing_compliance, jib_radial_bending) add modes and move modes beyond the
+base model's gate, so the base model's matched terms alone cannot see them.
+Their frequency terms run over a common *universe* of estimates: the base
+model's scored terms plus every estimate that the compared models match
+within ``MATCH_GATE`` (modes of the model with the effects at the window
+position); an estimate a model does not match counts as an ``OUTLIER`` miss
+for that model. Fit: scan of the main parameter (log grid over its bounds,
+universe over all grid points); from each of the lowest local minima, least
+squares in the log of the fitted parameters (robust loss, nearest-mode
+residuals), then the eq. (54) stiffness factors re-calibrated *with* the
+extension (the base calibration may have absorbed part of the effect, e.g. a
+soft rope's shift of the jib's radial mode) and the extension refitted; the
+start with the largest calibration gain wins, and its joint stiffnesses
+become the diagnosis' parameters if the extension is accepted. Held
+parameters (``fit=False``, data sheet) are not fitted.
 
 Held-out error. Every comparison is a normalised residual ``r``:
 
@@ -67,6 +87,7 @@ linear-model modes at the window position (:func:`crane_env.estimators.window_po
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -269,6 +290,11 @@ def _phase_floor(t: np.ndarray, y: np.ndarray, dt: float) -> float:
     return float(np.clip(2.0 * np.pi * fc * FREQ_FLOOR * T / math.sqrt(3.0), REPLAY_FLOOR, 1.0))
 
 
+def _dof_effects(effects: dict) -> dict:
+    """The effects that add degrees of freedom (``affects == "frequencies"``)."""
+    return {k: v for k, v in effects.items() if REGISTRY[k].affects == "frequencies"}
+
+
 def split_ids(ids: Sequence[str]) -> tuple[list[str], list[str]]:
     """Deterministic calibration / held-out split: ids sorted, taken alternately."""
     s = sorted(ids)
@@ -340,6 +366,12 @@ class Diagnosis:
         self.calibration = None
         self._estimates: dict[str, dict[str, list]] = {}
         self._replay_cache: dict[tuple, ReplayResult | None] = {}
+        self._modes_cache: dict[tuple, object] = {}
+        self._ptoken = 0  # identifies self.params in the caches (joint calibrations swap it)
+        self._n_tokens = 1
+        self._matched_cache: dict[tuple, dict] = {}
+        self._scored_cache: dict[str, dict] = {}
+        self._joint: dict[str, tuple] = {}  # extension -> (params, token, calibration) of its fit
         self.threads: int | None = 1
         self.ray_tasks: dict | None = None  # {"max_retries": n}: fan out as Ray tasks
 
@@ -367,13 +399,13 @@ class Diagnosis:
         """Replay ``(experiment id, effects)`` pairs missing from the cache (fanned out)."""
         todo, seen = [], set()
         for eid, effects in keys:
-            k = (eid, json.dumps(effects, sort_keys=True))
+            k = (eid, json.dumps(effects, sort_keys=True), self._ptoken)
             if k not in self._replay_cache and k not in seen and self.exps[eid].replayable:
                 seen.add(k)
                 todo.append((eid, effects))
         for (eid, effects), rep in zip(todo, self._map(_replay_task, todo, "replay"),
                                        strict=True):  # fmt: skip
-            self._replay_cache[(eid, json.dumps(effects, sort_keys=True))] = rep
+            self._replay_cache[(eid, json.dumps(effects, sort_keys=True), self._ptoken)] = rep
 
     # ------------------------------------------------------------ estimates
     def estimate(self) -> None:
@@ -458,12 +490,13 @@ class Diagnosis:
 
     def build_terms(self) -> None:
         """Modal terms of every experiment against the calibrated base model."""
+        self._scored_cache.clear()
         ids = list(self.exps)
         for eid, (terms, rep) in zip(ids, self._map(_terms_task, ids, "build_terms"),
                                      strict=True):  # fmt: skip
             self.exps[eid].terms = terms
             if rep is not None:
-                self._replay_cache[(eid, json.dumps({}, sort_keys=True))] = rep[0]
+                self._replay_cache[(eid, json.dumps({}, sort_keys=True), self._ptoken)] = rep[0]
 
     def _terms_one(self, eid: str) -> list[ModalTerm]:
         """Modal terms of one experiment (with the bias correction of its own replay)."""
@@ -538,7 +571,7 @@ class Diagnosis:
     # ---------------------------------------------------------------- replay
     def replay(self, eid: str, effects: dict) -> ReplayResult | None:
         """Time-domain replay of one experiment with ``effects`` (cached)."""
-        key = (eid, json.dumps(effects, sort_keys=True))
+        key = (eid, json.dumps(effects, sort_keys=True), self._ptoken)
         if key not in self._replay_cache:
             self._replay_cache[key] = self._replay(self.exps[eid], effects)
         return self._replay_cache[key]
@@ -560,14 +593,21 @@ class Diagnosis:
         op_h = OperatingPoint(0.0, e.hook_mass, e.sling_length)
         g0, xt0, l0 = data["gamma"][0], data["x_tr"][0], data["l"][0]
         v0 = np.array([data[c][0] for c in _VEL])
+        dof = _dof_effects(effects)
+        if dof:  # stiff extra DOFs: a step within the integrator's stability (README)
+            dt_stable = build_model(self.params, op_pl, dof).stable_step(xt0, l0)
+            per = max(per, math.ceil(dt_s / dt_stable - 1e-9))
+            dt_model = dt_s / per
         if e.excitation == "set_down":
             model = build_model(self.params, op_h, effects, dt_model)
-            x0 = build_model(self.params, op_pl).rest_state(g0, xt0, l0)
+            x0 = build_model(self.params, op_pl, dof).rest_state(g0, xt0, l0)
             x0[8:10] = 0.0
         elif e.excitation == "lift_off":
             model = build_model(self.params, op_pl, effects, dt_model)
             x0 = model.rest_state(g0, xt0, l0)
-            x0[:8] = build_model(self.params, op_h).rest_state(g0, xt0, l0)[:8]
+            xh = build_model(self.params, op_h, dof).rest_state(g0, xt0, l0)
+            x0[:8] = xh[:8]
+            x0[26:] = xh[26:]  # extra DOFs of the extended variant as under the hook alone
         elif e.excitation == "emergency_stop" and abs(v0[0]) > 0:
             model = build_model(self.params, op_pl, effects, dt_model)
             x0 = relative_equilibrium(model, xt0, l0, float(v0[0]))
@@ -683,6 +723,7 @@ class Diagnosis:
               modal: bool = True, drive_only: bool = False) -> dict[str, np.ndarray]:  # fmt: skip
         """Normalised residuals of ``ids``: frequency, damping and replay z terms."""
         rf, rz, rr = [], [], []
+        dof = _dof_effects(effects)
         for eid in ids:
             ed = self.exps[eid]
             if modal:
@@ -691,11 +732,289 @@ class Diagnosis:
                         a, b = t.residuals(effects)
                         rf.append(a)
                         rz.append(b)
+                if dof:  # the frequencies of the model with new DOFs (module docstring)
+                    keys = self.universe(eid, [effects])
+                    rf[len(rf) - sum(t.scored for t in ed.terms):] = [
+                        self.freq_residual(eid, k, effects) for k in keys]  # fmt: skip
             if replay and ed.replayable and (ed.has_cmd or not drive_only):
                 rep = self.replay(eid, effects)
                 if rep is not None:
                     rr.extend(rep.z.values() if rep.z else [1e3])
         return {"frequency": np.array(rf), "damping": np.array(rz), "replay": np.array(rr)}
+
+    # ------------------------------------------------- frequency extensions
+    def modes_with(self, eid: str, effects: dict):
+        """Modes (eq. 55) of the model with the DOF ``effects`` at the record's window position."""
+        from crane_env.estimators import window_position
+        from crane_env.modal import modal_analysis
+
+        dof = _dof_effects(effects)
+        key = (eid, json.dumps(dof, sort_keys=True), self._ptoken)
+        if key not in self._modes_cache:
+            e = self.exps[eid].exp
+            x_tr, l = window_position(e)
+            model = build_model(self.params, _op_during(e), dof)
+            self._modes_cache[key] = modal_analysis(model, x_tr, l, check=False)
+        return self._modes_cache[key]
+
+    def _base_scored(self, eid: str) -> dict[tuple[str, int], float]:
+        """``(direction, estimate index) -> f_extra`` of the base model's scored terms."""
+        if eid in self._scored_cache:
+            return self._scored_cache[eid]
+        out = self._scored_cache[eid] = {}
+        for t in self.exps[eid].terms:
+            if t.scored:
+                est = self._estimates[eid][t.direction]
+                i = next(j for j, m in enumerate(est) if m.frequency == t.f_meas)
+                out[(t.direction, i)] = t.f_extra
+        return out
+
+    def matched(self, eid: str, effects: dict, gate: float = MATCH_GATE
+                ) -> dict[tuple[str, int], float]:  # fmt: skip
+        """``(direction, estimate index) -> model frequency [Hz]`` within ``gate``."""
+        from crane_env.estimators import match_modes
+
+        key = (eid, json.dumps(_dof_effects(effects), sort_keys=True), self._ptoken, gate)
+        if key in self._matched_cache:
+            return self._matched_cache[key]
+        res = self.modes_with(eid, effects)
+        out = self._matched_cache[key] = {}
+        for d, est in self._estimates[eid].items():
+            for mt in match_modes(est, res, d, rel_tol=gate):
+                i = next(j for j, m in enumerate(est) if m is mt.estimate)
+                out[(d, i)] = mt.model_frequency
+        return out
+
+    def universe(self, eid: str, effects_list: Sequence[dict]) -> list[tuple[str, int]]:
+        """Estimates scored when comparing the models of ``effects_list`` (module docstring)."""
+        keys = set(self._base_scored(eid))
+        for eff in effects_list:
+            if _dof_effects(eff):
+                keys |= set(self.matched(eid, eff))
+        return sorted(keys)
+
+    def freq_residual(self, eid: str, key: tuple[str, int], effects: dict,
+                      nearest: bool = False) -> float:  # fmt: skip
+        """Normalised frequency residual of one estimate for the model with ``effects``.
+
+        ``OUTLIER`` if the model has no mode of that direction within ``MATCH_GATE``
+        (``nearest``: the nearest mode of the direction, no gate, for the fit).
+        """
+        d, i = key
+        s = self._estimates[eid][d][i]
+        if nearest:
+            res = self.modes_with(eid, effects)
+            fm = res.frequency_hz[[j for j in range(res.n_modes) if res.directions[j] == d]]
+            f_m = float(fm[np.argmin(np.abs(np.log(fm / s.frequency)))])
+        else:
+            f_m = self.matched(eid, effects).get(key)
+            if f_m is None:
+                return OUTLIER
+        f_extra = self._base_scored(eid).get(key, 0.0)
+        sf = math.sqrt(s.frequency_std**2 + (FREQ_FLOOR * f_m) ** 2 + f_extra**2)
+        return (s.frequency - f_m) / sf
+
+    def freq_terms(self, ids: Sequence[str], effects_list: Sequence[dict]
+                   ) -> list[np.ndarray]:  # fmt: skip
+        """Frequency residuals of each model of ``effects_list`` on their common universe."""
+        keys = [(eid, k) for eid in ids for k in self.universe(eid, effects_list)]
+        return [np.array([self.freq_residual(eid, k, eff) for eid, k in keys])
+                for eff in effects_list]  # fmt: skip
+
+    @contextlib.contextmanager
+    def using(self, params: CraneParameters, token: int):
+        """Evaluate with other base parameters (``token`` names them in the caches)."""
+        saved = self.params, self._ptoken
+        self.params, self._ptoken = params, token
+        try:
+            yield
+        finally:
+            self.params, self._ptoken = saved
+
+    def joint_calibration(self, dof: dict):
+        """Eq. (54) on the calibration split with the DOF extensions ``dof`` in the model.
+
+        The base calibration (without them) absorbs part of what they do, e.g. a soft
+        rope's shift of the jib's radial mode; returns ``(params, calibration)`` or None.
+        """
+        from crane_env.calibration import CalibrationError, FrequencyMeasurement, calibrate
+        from crane_env.estimators import STRUCTURAL_KINDS, match_modes, window_position
+
+        meas = []
+        for eid in self.split["calibration"]:
+            e = self.exps[eid].exp
+            res = self.modes_with(eid, dof)
+            op = _op_during(e)
+            x_tr, l = window_position(e)
+            for d, est in self._estimates[eid].items():
+                for mt in match_modes(est, res, d, kinds=STRUCTURAL_KINDS, rel_tol=0.25):
+                    s = mt.estimate
+                    meas.append(FrequencyMeasurement(
+                        op.payload_mass, op.hook_mass, op.sling_length, l, x_tr, d,
+                        s.frequency, s.frequency_std, mt.kind, eid))  # fmt: skip
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                cal = calibrate(self.nominal, meas,
+                                model_factory=lambda p, o: build_model(p, o, dof))  # fmt: skip
+        except CalibrationError:
+            return None
+        return cal.params, cal
+
+    def fit_frequencies(self, name: str, fixed: dict) -> dict | None:
+        """Fit a frequency extension, then re-calibrate eq. (54) jointly with it and refit.
+
+        Module docstring; the joint parameters come back in the fit's ``"_joint"`` entry,
+        which :meth:`select` keeps in ``self._joint[name]`` (so a Ray task copy works too) and
+        become the diagnosis' parameters when the extension is accepted.
+        """
+        starts = self._grid_starts(name, fixed)
+        if not starts:
+            return None
+        if self.calibration is None:
+            return self._fit_frequencies(name, fixed, start=starts[0])
+        best, best_gain, best_joint = None, math.inf, None
+        # the base calibration may have absorbed part of the effect, so the best grid point
+        # without it need not be the best with it: every local minimum of the scan is refitted
+        for st in starts:
+            f = self._fit_frequencies(name, fixed, start=st)
+            if f is None:
+                continue
+            joint = self.joint_calibration(_dof_effects({**fixed, name: f["values"]}))
+            if joint is None:
+                if f["calibration_chi2"]["after"] - f["calibration_chi2"]["before"] < best_gain:
+                    best, best_joint = f, None
+                    best_gain = f["calibration_chi2"]["after"] - f["calibration_chi2"]["before"]
+                continue
+            token = self._n_tokens
+            self._n_tokens += 1
+            with self.using(joint[0], token):
+                g = self._fit_frequencies(name, fixed, start=f["values"])
+            if g is None:
+                continue
+            # chi2 before: base with the base calibration; after: joint calibration + extension
+            cal = self.split["calibration"]
+            eff = {**fixed, name: g["values"]}
+            keys = {eid: self.universe(eid, [fixed]) for eid in cal}
+            with self.using(joint[0], token):
+                for eid in cal:
+                    keys[eid] = sorted(set(keys[eid]) | set(self.matched(eid, eff)))
+                r1 = [self.freq_residual(eid, k, eff) for eid in cal for k in keys[eid]]
+            r0 = [self.freq_residual(eid, k, fixed) for eid in cal for k in keys[eid]]
+            c0 = float(np.sum(np.minimum(np.abs(r0), OUTLIER) ** 2))
+            c1 = float(np.sum(np.minimum(np.abs(r1), OUTLIER) ** 2))
+            k, n = g["k"] + len(joint[1].factors), len(r0)
+            g.update({"calibration_chi2": {"before": c0, "after": c1, "n": n},
+                      "delta_aic": c1 - c0 + 2 * k,
+                      "delta_bic": c1 - c0 + k * math.log(max(n, 2)),
+                      "joint_calibration": joint[1].to_dict()})  # fmt: skip
+            if c1 - c0 < best_gain:
+                best, best_gain, best_joint = g, c1 - c0, (joint[0], token)
+        if best is not None and best_joint is not None:
+            best["_joint"] = best_joint  # popped by select(): not part of the report
+        return best
+
+    def _grid_starts(self, name: str, fixed: dict, n_starts: int = 3) -> list[dict]:
+        """Local minima of a log-grid scan of the main parameter (lowest cost first)."""
+        ext = get_extension(name)
+        cal = self.split["calibration"]
+        fitted = [p.name for p in ext.fitted]
+        lo, hi = ext.fitted[0].bounds
+        defaults = ext.defaults()
+        # fine enough that some point lies within MATCH_GATE of every mode it moves
+        grid = np.geomspace(max(lo, 1e-12), hi, 97)
+        cands = [{**defaults, fitted[0]: float(g)} for g in grid]
+        effs = [{**fixed, name: c} for c in cands]
+        keys = [(eid, k) for eid in cal for k in self.universe(eid, [fixed, *effs])]
+        if not keys:
+            return []
+        costs = np.array([float(np.sum(np.minimum(np.abs(
+            [self.freq_residual(eid, k, e) for eid, k in keys]), OUTLIER) ** 2))
+            for e in effs])  # fmt: skip
+        c = np.r_[np.inf, costs, np.inf]
+        minima = [i for i in range(len(costs)) if c[i + 1] < c[i] and c[i + 1] <= c[i + 2]]
+        minima.sort(key=lambda i: costs[i])
+        return [cands[i] for i in minima[:n_starts]] or [cands[int(np.argmin(costs))]]
+
+    def _fit_frequencies(self, name: str, fixed: dict, start: dict) -> dict | None:
+        """Fit frequency extension ``name`` on the calibration split (module docstring)."""
+        from scipy.optimize import least_squares
+
+        ext = get_extension(name)
+        cal = self.split["calibration"]
+        fitted = [p.name for p in ext.fitted]
+        lo = np.array([p.bounds[0] for p in ext.fitted])
+        hi = np.array([p.bounds[1] for p in ext.fitted])
+        defaults = ext.defaults()
+
+        def effects_of(th: np.ndarray) -> dict:
+            th = np.clip(th, lo, hi)  # exp(log(x)) may round just outside
+            vals = {**defaults, **dict(zip(fitted, (float(v) for v in th), strict=True))}
+            return {**fixed, name: vals}
+
+        # log grid fine enough that some point lies within MATCH_GATE of every mode it moves
+        th0 = np.array([start[n] for n in fitted])
+        ul, uh = np.log(lo), np.log(hi)
+        u0 = np.clip(np.log(th0), ul + 1e-9, uh - 1e-9)
+        # refine in log space on the estimates the current point matches (nearest modes),
+        # re-matching until the matched set settles
+        best_keys: list = []
+        for _ in range(3):
+            new = [(eid, k) for eid in cal
+                   for k in self.universe(eid, [effects_of(np.exp(u0))])]  # fmt: skip
+            if new == best_keys:
+                break
+            best_keys = new
+            if not best_keys:
+                return None
+
+            def resid(u, keys=best_keys):
+                eff = effects_of(np.exp(u))
+                return np.array([self.freq_residual(eid, k, eff, nearest=True)
+                                 for eid, k in keys])  # fmt: skip
+
+            sol = least_squares(resid, u0, bounds=(ul, uh), method="trf", diff_step=1e-4,
+                                xtol=1e-10, ftol=1e-10, max_nfev=40, loss="soft_l1",
+                                f_scale=OUTLIER / 2)  # fmt: skip
+            u0 = np.clip(sol.x, ul + 1e-9, uh - 1e-9)
+        th = np.exp(sol.x)
+        r = resid(sol.x)
+        k = len(fitted)
+        J = np.empty((len(r), k))
+        for i in range(k):
+            h = 1e-5 if sol.x[i] + 1e-5 <= uh[i] else -1e-5
+            up = sol.x.copy()
+            up[i] += h
+            J[:, i] = (resid(up) - r) / h
+        keep = np.abs(r) <= OUTLIER
+        Jk, rk = (J[keep], r[keep]) if keep.sum() > k else (J, r)
+        try:
+            cov = np.linalg.inv(Jk.T @ Jk)
+        except np.linalg.LinAlgError:
+            cov = np.linalg.pinv(Jk.T @ Jk)
+        cov *= max(1.0, float(rk @ rk) / max(1, len(rk) - k))
+        std_u = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        vals = effects_of(th)[name]
+        ci = {n: [float(vals[n]), float(vals[n])] for n in vals}
+        std = dict.fromkeys(vals, 0.0)
+        for i, n in enumerate(fitted):  # log-normal interval of the fitted parameters
+            z = min(1.959964 * std_u[i], 50.0)  # an unidentifiable parameter spans its bounds
+            ci[n] = [float(max(lo[i], th[i] * math.exp(-z))),
+                     float(min(hi[i], th[i] * math.exp(z)))]  # fmt: skip
+            std[n] = float(th[i] * std_u[i])
+        fin = effects_of(th)
+        keys = [(eid, kk) for eid in cal for kk in self.universe(eid, [fixed, fin])]
+        r0 = np.array([self.freq_residual(eid, kk, fixed) for eid, kk in keys])
+        r1 = np.array([self.freq_residual(eid, kk, fin) for eid, kk in keys])
+        c_base = float(np.sum(np.minimum(np.abs(r0), OUTLIER) ** 2))
+        c_ext = float(np.sum(np.minimum(np.abs(r1), OUTLIER) ** 2))
+        n_obs = len(keys)
+        return {
+            "effect": name, "values": vals, "ci95": ci, "std": std,
+            "calibration_chi2": {"before": c_base, "after": c_ext, "n": n_obs},
+            "delta_aic": c_ext - c_base + 2 * k,
+            "delta_bic": c_ext - c_base + k * math.log(max(n_obs, 2)), "k": k,
+        }  # fmt: skip
 
     @staticmethod
     def chi2(terms: dict[str, np.ndarray]) -> tuple[float, int]:
@@ -715,6 +1034,8 @@ class Diagnosis:
 
         ext = get_extension(name)
         cal = self.split["calibration"]
+        if ext.affects == "frequencies":
+            return self.fit_frequencies(name, fixed)
         if ext.needs and not any(all(self.exps[i].exp.has(c) for c in ext.needs) for i in cal):
             return None
         pnames = [p.name for p in ext.parameters]
@@ -808,9 +1129,17 @@ class Diagnosis:
         while remaining:
             self.prefetch_replays([(eid, effects) for eid in held])
             c0, n0 = self.chi2(self.terms(held, effects))
-            e0 = math.sqrt(c0 / max(n0, 1))
             round_c = []
             fits = self._map(_fit_task, [(name, effects) for name in remaining], "fit")
+            for name, f in zip(remaining, fits, strict=True):  # joint calibrations of the fits
+                j = None if f is None else f.pop("_joint", None)
+                if j is None:
+                    self._joint.pop(name, None)
+                    continue
+                if self.ray_tasks is not None:  # tokens drawn in task copies may collide
+                    j = (j[0], self._n_tokens)
+                    self._n_tokens += 1
+                self._joint[name] = j
             self.prefetch_replays([(eid, {**effects, f["effect"]: f["values"]})
                                    for f in fits if f is not None for eid in held])  # fmt: skip
             for name, f in zip(remaining, fits, strict=True):
@@ -820,16 +1149,39 @@ class Diagnosis:
                                        "reason": f"needs columns {list(get_extension(name).needs)}"
                                        " in the calibration split"})  # fmt: skip
                     continue
+                if f["delta_bic"] >= 0:  # cannot be accepted: not scored on the held-out split
+                    f.update({"on_top_of": sorted(effects), "applicable": True,
+                              "held_out": None, "significant": False,
+                              "reason": "no calibration gain (dBIC >= 0)"})  # fmt: skip
+                    candidates.append(f)
+                    continue
                 eff = {**effects, name: f["values"]}
-                c1, n1 = self.chi2(self.terms(held, eff))
+                c0_, n0_ = c0, n0
+                if get_extension(name).affects == "frequencies":  # common universe
+                    t0 = self.terms(held, effects)
+                    pj = self._joint.get(name, (self.params, self._ptoken))
+                    keys = {eid: self.universe(eid, [effects]) for eid in held}
+                    with self.using(*pj):
+                        t1 = self.terms(held, eff)
+                        for eid in held:
+                            keys[eid] = sorted(set(keys[eid]) | set(self.matched(eid, eff)))
+                        t1["frequency"] = np.array([self.freq_residual(eid, k, eff)
+                                                    for eid in held for k in keys[eid]])
+                    t0["frequency"] = np.array([self.freq_residual(eid, k, effects)
+                                                for eid in held for k in keys[eid]])
+                    c0_, n0_ = self.chi2(t0)
+                else:
+                    t1 = self.terms(held, eff)
+                c1, n1 = self.chi2(t1)
+                e0_ = math.sqrt(c0_ / max(n0_, 1))
                 e1 = math.sqrt(c1 / max(n1, 1))
                 thr = float(chi2_dist.ppf(SIGNIFICANCE, f["k"]))
-                gain = (e0 - e1) / e0 if e0 > 0 else 0.0
-                ok = (c0 - c1) > thr and f["delta_bic"] < 0 and gain > MIN_GAIN
+                gain = (e0_ - e1) / e0_ if e0_ > 0 else 0.0
+                ok = (c0_ - c1) > thr and f["delta_bic"] < 0 and gain > MIN_GAIN
                 f.update({
                     "on_top_of": sorted(effects), "applicable": True,
-                    "held_out": {"before": e0, "after": e1, "relative_gain": gain,
-                                 "chi2_before": c0, "chi2_after": c1, "n_terms": n1,
+                    "held_out": {"before": e0_, "after": e1, "relative_gain": gain,
+                                 "chi2_before": c0_, "chi2_after": c1, "n_terms": n1,
                                  "threshold_delta_chi2": thr},
                     "significant": bool(ok),
                 })  # fmt: skip
@@ -840,6 +1192,9 @@ class Diagnosis:
                 break
             b = min(best, key=lambda f: (f["held_out"]["chi2_after"], f["delta_bic"]))
             effects = {**effects, b["effect"]: b["values"]}
+            if b["effect"] in self._joint:  # the joint calibration becomes the diagnosis'
+                self.params, self._ptoken = self._joint.pop(b["effect"])
+                self.notes.append(f"{b['effect']}: stiffnesses re-calibrated (eq. 54) with it")
             findings.append(b)
             remaining.remove(b["effect"])
         return findings, effects, candidates
@@ -896,7 +1251,7 @@ def _estimate_task(dg: Diagnosis, eid: str) -> dict:
 def _terms_task(dg: Diagnosis, eid: str) -> tuple[list[ModalTerm], tuple | None]:
     with blas_threads(dg.threads):
         terms = dg._terms_one(eid)
-    key = (eid, json.dumps({}, sort_keys=True))
+    key = (eid, json.dumps({}, sort_keys=True), dg._ptoken)
     return terms, ((dg._replay_cache[key],) if key in dg._replay_cache else None)
 
 
@@ -1125,6 +1480,10 @@ def markdown_report(res: IdentifyResult) -> str:
             continue
         pv = ", ".join(f"{n} = {v:.4g}" for n, v in c["values"].items())
         h = c["held_out"]
+        if h is None:
+            L.append(f"| {c['effect']} | {on} | {pv} | not scored: {c['reason']} | | "
+                     f"{c['delta_aic']:.1f} | {c['delta_bic']:.1f} | no |")  # fmt: skip
+            continue
         L.append(f"| {c['effect']} | {on} | {pv} | {h['before']:.3g} -> {h['after']:.3g} | "
                  f"{100 * h['relative_gain']:.1f} % | {c['delta_aic']:.1f} | "
                  f"{c['delta_bic']:.1f} | {'yes' if c['significant'] else 'no'} |")  # fmt: skip
