@@ -101,6 +101,7 @@ from pathlib import Path
 
 import numpy as np
 
+from crane_env._io import atomic_write_bytes
 from crane_env.campaign import Campaign, CampaignError, Experiment, read_campaign
 from crane_env.extensions import (
     REGISTRY,
@@ -324,17 +325,7 @@ def _clean(v):
 
 
 def _atomic_write(path: str | os.PathLike, data: bytes) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write_bytes(path, data)
 
 
 # ========================================================== diagnosis
