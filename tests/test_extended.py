@@ -296,3 +296,32 @@ def test_env_with_extensions(effects):
     assert env.episode.x.shape == (32,)
     with pytest.raises(ValueError, match="not env options"):
         CraneTransportEnv(effects={"drive_lag": {"tau": 0.2}})
+
+
+def test_env_with_damping_extensions():
+    """pendulum_damping in the env: eq. (40) damping of the pendulum modes, the swing decays."""
+    from crane_env.envs.crane import CraneSwayDampingEnv
+    from crane_env.virtual import apply_damping
+
+    def pendulum_energy(effects):
+        env = CraneSwayDampingEnv(effects=effects, modal_grid=(2, 2))
+        env.reset(seed=3)
+        ep = env.episode
+        e0 = ep.energy.energies(ep.x)[0]
+        for _ in range(300):  # 30 s, drives held
+            _, _, _, _, info = env.step(np.zeros(3, np.float32))
+        return env, e0, info["pendulum_energy_j"]
+
+    env, e0, e_ref = pendulum_energy(None)
+    damped, e0d, e_d = pendulum_energy({"pendulum_damping": {"zeta_p": 0.05},
+                                        "structural_damping": {"zeta_s": 0.02}})  # fmt: skip
+    assert e0d == pytest.approx(e0, rel=1e-12)  # same episode
+    m = damped.episode.model
+    D = m.D.copy()
+    x_tr, l = damped.episode.x[11], damped.episode.x[12]  # drives held: as at the reset
+    apply_damping(m, float(x_tr), float(l), {"structural": 0.02, "pendulum": 0.05})
+    np.testing.assert_allclose(m.D, D, rtol=1e-12, atol=1e-12)
+    # zeta 0.05 at omega ~0.5-1 rad/s over 30 s: energy falls to exp(-2 zeta omega t) ~ 0.05-0.2
+    assert e_d < 0.4 * e_ref
+    with pytest.raises(ValueError, match="drive_lag"):
+        CraneSwayDampingEnv(effects={"drive_lag": {"tau": 0.2}})

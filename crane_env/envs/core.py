@@ -210,11 +210,22 @@ class TaskCore:
         self.structural_damping = float(structural_damping)
         from crane_env.extensions import DOF_EXTENSIONS, validate_effects
 
-        self.effects = validate_effects(effects)
-        other = sorted(set(self.effects) - set(DOF_EXTENSIONS))
-        if other:  # damping has its own argument; the compiled step applies no drive lag
-            raise ValueError(f"effects {other} are not env options; the env takes the "
-                             f"extensions that add degrees of freedom: {list(DOF_EXTENSIONS)}")
+        effects = validate_effects(effects)
+        if "drive_lag" in effects:  # the compiled step holds the commanded acceleration
+            raise ValueError(
+                "effects ['drive_lag'] are not env options: the env's compiled step applies "
+                "the commanded accelerations without a lag; it takes the damping extensions "
+                f"and the ones that add degrees of freedom: {list(DOF_EXTENSIONS)}"
+            )
+        # damping extensions set the modal damping ratios (eq. 40) of the episode's model
+        self.damping = {"structural": self.structural_damping}
+        if "structural_damping" in effects:
+            self.damping["structural"] = effects["structural_damping"]["zeta_s"]
+        if "pendulum_damping" in effects:
+            self.damping["pendulum"] = effects["pendulum_damping"]["zeta_p"]
+        self.damping_effects = {k: effects.pop(k) for k in list(effects)
+                                if k in ("structural_damping", "pendulum_damping")}  # fmt: skip
+        self.effects = effects  # the ones that add degrees of freedom
         self.tol_pos = float(position_tolerance)
         self.tol_sway = float(sway_tolerance)
         self.hold_time = float(hold_time)
@@ -301,10 +312,10 @@ class TaskCore:
         # the modal basis covers the whole trolley travel and hoist range: a policy may go anywhere
         grid = self.modal_grid
         energy = ModalEnergy(model=model, n_trolley=grid[0], n_rope=grid[1])
-        if self.structural_damping > 0.0:  # modal damping of the structural modes, eq. (40)
+        if any(z > 0.0 for z in self.damping.values()):  # modal damping, eq. (40)
             from crane_env.virtual import apply_damping
 
-            apply_damping(model, x_start, l0, {"structural": self.structural_damping})
+            apply_damping(model, x_start, l0, self.damping)
             model.D = model.D + getattr(model, "gear_damping", 0.0)  # slewing_compliance
         x = self._initial_state(rng, model, d, x_start, l0)
         rest_t = model.rest_state(gamma=target[0], x_tr=target[1], l=target[2])

@@ -223,9 +223,11 @@ tower foot [m]; default jib tip and tower top), `position_tolerance` [m],
 over the whole trolley travel and hoist range; default (8, 8), see the README
 for its accuracy), `structural_damping` (modal damping ratio of the structural
 modes, eq. (40), default 0.01; the paper's model itself is undamped), `effects`
-(model extensions of issue 6 that add degrees of freedom, by name with their
-parameters, e.g. `{{"rope_elasticity": {{"ea_per_fall": 2e6}}}}`; see
-`crane_env.extensions`; `full_state` then still reports the 26 base states).
+(model extensions of `crane_env.extensions` by name with their parameters, e.g.
+`{{"rope_elasticity": {{"ea_per_fall": 2e6}}, "pendulum_damping": {{"zeta_p": 0.01}}}}`:
+`structural_damping` (overrides the argument of that name), `pendulum_damping`
+and the three that add degrees of freedom; not `drive_lag`, which the compiled
+step cannot apply; `full_state` still reports the 26 base states).
 
 ## Version History
 
