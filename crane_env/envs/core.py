@@ -219,13 +219,14 @@ class TaskCore:
             )
         # damping extensions set the modal damping ratios (eq. 40) of the episode's model
         self.damping = {"structural": self.structural_damping}
-        if "structural_damping" in effects:
-            self.damping["structural"] = effects["structural_damping"]["zeta_s"]
+        if "structural_damping" in effects:  # overrides the argument
+            self.structural_damping = self.damping["structural"] = effects[
+                "structural_damping"
+            ]["zeta_s"]
         if "pendulum_damping" in effects:
             self.damping["pendulum"] = effects["pendulum_damping"]["zeta_p"]
-        self.damping_effects = {k: effects.pop(k) for k in list(effects)
-                                if k in ("structural_damping", "pendulum_damping")}  # fmt: skip
-        self.effects = effects  # the ones that add degrees of freedom
+        # the ones that add degrees of freedom go to extensions.build_model
+        self.effects = {k: v for k, v in effects.items() if k in DOF_EXTENSIONS}
         self.tol_pos = float(position_tolerance)
         self.tol_sway = float(sway_tolerance)
         self.hold_time = float(hold_time)
