@@ -15,6 +15,14 @@ three more entries than the env's). The base controller's observer is told
 the action actually applied (``applied``), so its pendulum estimate stays
 right whatever the agent adds.
 
+Optionally the authority fades out near the target: with ``fade = (d_in,
+d_out)`` [m] the residual is multiplied by ``clip((d - d_in) / (d_out - d_in),
+0, 1)``, ``d`` the distance of the drives from their target as the
+observation measures it (``sqrt((x_tr e_gamma)^2 + e_x^2 + e_l^2)``). Inside
+``d_in`` the crane is under the base controller alone, so an agent cannot
+park it just outside the env's position tolerance (a learned bias balancing
+the LQR's small final pull).
+
 A zero residual reproduces the base controller exactly (tested), so a
 residual agent starts at the baseline's performance and training can only be
 judged by whether it improves on it.
@@ -28,6 +36,7 @@ run the same closed loop.
 
 from __future__ import annotations
 
+import math
 import numbers
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -50,10 +59,15 @@ class ResidualSpec:
         Base controller, one of :data:`RESIDUAL_BASES`.
     scale
         Residual authority ``s`` as a share of the full-scale action, in (0, 2].
+    fade
+        ``(d_in, d_out)`` [m], ``0 <= d_in < d_out``: the authority fades linearly
+        from full at ``d_out`` to zero at ``d_in`` from the target (module
+        docstring); None: full authority everywhere.
     """
 
     base: str = "LQR"
     scale: float = 0.5
+    fade: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         if self.base not in RESIDUAL_BASES:
@@ -65,6 +79,17 @@ class ResidualSpec:
         if not (ok and 0.0 < float(self.scale) <= 2.0):
             raise ValueError(f"residual.scale must be a number in (0, 2], got {self.scale!r}")
         object.__setattr__(self, "scale", float(self.scale))
+        if self.fade is not None:
+            f = self.fade
+            ok = isinstance(f, (list, tuple)) and len(f) == 2 and all(
+                isinstance(v, numbers.Real) and not isinstance(v, bool) for v in f
+            )
+            if not (ok and 0.0 <= float(f[0]) < float(f[1]) < math.inf):
+                raise ValueError(
+                    f"residual.fade must be [d_in, d_out] in metres with 0 <= d_in < d_out, "
+                    f"got {f!r}"
+                )
+            object.__setattr__(self, "fade", (float(f[0]), float(f[1])))
 
     @classmethod
     def from_config(cls, spec: Any) -> ResidualSpec | None:
@@ -73,17 +98,42 @@ class ResidualSpec:
             return None
         if not isinstance(spec, dict):
             raise ValueError(f"residual: expected a mapping {{base, scale}}, got {spec!r}")
-        unknown = set(spec) - {"base", "scale"}
+        unknown = set(spec) - {"base", "scale", "fade"}
         if unknown:
-            raise ValueError(f"residual: unknown key(s) {sorted(unknown)}; expected base, scale")
+            raise ValueError(
+                f"residual: unknown key(s) {sorted(unknown)}; expected base, scale (and fade)"
+            )
         missing = {"base", "scale"} - set(spec)
         if missing:
             raise ValueError(f"residual: missing key(s) {sorted(missing)}; expected base, scale")
         return cls(**spec)
 
     def to_config(self) -> dict[str, Any]:
-        """The mapping stored in ``config.yml``."""
-        return asdict(self)
+        """The mapping stored in ``config.yml`` (``fade`` only when set)."""
+        out = asdict(self)
+        if self.fade is None:
+            del out["fade"]
+        else:
+            out["fade"] = list(self.fade)
+        return out
+
+
+def target_distance(obs: np.ndarray) -> float:
+    """Distance of the drives from their target [m] from an env observation:
+    ``sqrt((x_tr e_gamma)^2 + e_x^2 + e_l^2)`` (``OBS_FIELDS`` of the env core)."""
+    from agents.baselines.lqr import OBS_ERR, OBS_XTR
+
+    o = np.asarray(obs, dtype=np.float64)
+    tangential = o[OBS_XTR] * o[OBS_ERR[0]]
+    return math.sqrt(tangential**2 + o[OBS_ERR[1]] ** 2 + o[OBS_ERR[2]] ** 2)
+
+
+def fade_factor(fade: tuple[float, float] | None, obs: np.ndarray) -> float:
+    """Residual authority factor in [0, 1] for ``fade = (d_in, d_out)`` [m] (1 if None)."""
+    if fade is None:
+        return 1.0
+    d_in, d_out = fade
+    return min(max((target_distance(obs) - d_in) / (d_out - d_in), 0.0), 1.0)
 
 
 class ResidualController:
@@ -97,6 +147,7 @@ class ResidualController:
         if not hasattr(self.base, "applied"):  # pragma: no cover - guarded by RESIDUAL_BASES
             raise TypeError(f"base controller {spec.base!r} cannot be told the applied action")
         self.base_action = np.zeros(3, dtype=np.float32)
+        self.authority = 1.0  # fade factor of the last observation
 
     def reset(self, context: EpisodeContext) -> None:
         """Design the base controller for the episode."""
@@ -105,12 +156,14 @@ class ResidualController:
     def observe(self, obs: np.ndarray, info: dict) -> np.ndarray:
         """The agent's observation: ``obs`` followed by the base command for it."""
         self.base_action = np.asarray(self.base.act(obs, info), dtype=np.float32)
+        self.authority = fade_factor(self.spec.fade, obs)
         return np.concatenate([np.asarray(obs, dtype=np.float32), self.base_action])
 
     def combine(self, residual: np.ndarray) -> np.ndarray:
         """Action to apply for the agent's ``residual``; tells the base controller."""
         r = np.clip(np.asarray(residual, dtype=np.float64), -1.0, 1.0)
-        a = np.clip(self.base_action + self.spec.scale * r, -1.0, 1.0).astype(np.float32)
+        s = self.spec.scale * self.authority
+        a = np.clip(self.base_action + s * r, -1.0, 1.0).astype(np.float32)
         self.base.applied(a)
         return a
 

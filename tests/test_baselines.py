@@ -255,3 +255,45 @@ def test_lqr_transports_with_less_sway_than_trapezoid(seed):
         if k >= len(t.table):
             sway.append(info["sway_m"])
     assert lqr_sway < 0.1 < np.mean(sway)
+
+
+def test_lqr_closed_loop_on_the_full_model_needs_the_observer_modes():
+    """Training-range episode seed 5019 (payload 475 kg, hook 145 kg, sling 2.8 m, rope
+    19.4 -> 8.2 m): on the full linearisation of its true (randomised) structure with the
+    env's 1 % structural damping, the pendulum-only observer drives the double-pendulum /
+    torsion pair near 4 rad/s unstable (measured growth 0.049 1/s at the start node, 0.011
+    1/s at the target); carrying those modes in the observer removes the growth (< 1e-3 1/s
+    at the target, 0.0065 1/s at the worst node). Thresholds: 0.03 1/s doubles an amplitude
+    within 23 s (an episode); 1e-3 1/s is below 1 % structural damping's decay (~0.04 1/s)."""
+    from agents.baselines.lqr import closed_loop
+
+    env = gym.make("crane_env/CraneTransport-v0")
+    env.reset(seed=5019)
+    ctx, ep = context_from_env(env), env.unwrapped.episode
+    T = ctx.control_period
+    growth = {}
+    for obs_modes in (False, True):
+        p = LQRPolicy(observer_modes=obs_modes)
+        p.reset(ctx)
+        growth[obs_modes] = [
+            math.log(closed_loop(p.scheduled(x, l), ep.model, x, l, T, ep.model.D)[0]) / T
+            for x, l in ((ctx.start[1], ctx.start[2]), (ctx.target[1], ctx.target[2]))
+        ]
+    assert growth[False][0] > 0.03 and growth[False][1] > 0.005
+    assert growth[True][0] < 0.01 and growth[True][1] < 1e-3
+
+
+def test_lqr_arrives_where_the_pendulum_only_observer_timed_out():
+    """Same episode: with the observer modes the LQR meets the sway tolerance and arrives
+    (the pendulum-only design sat at the target for 60 s while the double pendulum grew
+    from 0.14 to 0.23 m equivalent sway, and timed out at 120 s)."""
+    env = gym.make("crane_env/CraneTransport-v0")
+    obs, info = env.reset(seed=5019)
+    p = LQRPolicy()
+    p.reset(context_from_env(env))
+    for _ in range(1200):
+        obs, _, term, trunc, info = env.step(p.act(obs, info))
+        if term or trunc:
+            break
+    assert info["success"], info.get("termination_reason")
+    assert info["time_s"] < 100.0

@@ -174,3 +174,36 @@ def test_shipped_transport_agent_is_a_residual_on_the_lqr():
     assert pol.obs_rms.mean.shape == (n_obs,)
     res = run_episode(env, pol, seed=1000)  # the first episode of docs/evaluation/transport
     assert res.success and res.residual_sway_m < 0.1
+
+
+def test_fade_hands_the_crane_to_the_base_controller_near_the_target():
+    """fade = (d_in, d_out): factor 0 inside d_in, 1 beyond d_out, linear between; inside
+    d_in any residual gives the LQR's action exactly."""
+    from agents.residual import fade_factor, target_distance
+
+    obs = np.zeros(22)
+    obs[2] = 20.0  # x_tr [m]
+    obs[0], obs[3], obs[6] = 0.3 / 20.0 / 5.0, 0.4 / 5.0, 0.0  # 0.06 m tangential, 0.08 m
+    assert target_distance(obs) == pytest.approx(0.1)
+    assert fade_factor(None, obs) == 1.0
+    assert fade_factor((0.2, 0.6), obs) == 0.0
+    assert fade_factor((0.0, 0.4), obs) == pytest.approx(0.25)
+    assert fade_factor((0.0, 0.05), obs) == 1.0
+    spec = ResidualSpec(scale=1.0, fade=(1e3, 2e3))  # the whole episode inside d_in
+    lqr = _lqr_actions(11, 40)
+    pushed = _lqr_actions(11, 40, residual=lambda k: np.ones(3), spec=spec)
+    assert np.array_equal(lqr, pushed)
+
+
+@pytest.mark.parametrize("fade", [[0.6, 0.3], [-0.1, 0.3], [0.3], "near", [True, 1.0]])
+def test_residual_fade_errors(fade):
+    with pytest.raises(ValueError, match=r"residual.fade must be \[d_in, d_out\]"):
+        ResidualSpec.from_config({"base": "LQR", "scale": 0.5, "fade": fade})
+
+
+def test_residual_spec_round_trip_with_fade():
+    s = ResidualSpec.from_config({"base": "LQR", "scale": 0.5, "fade": [0.3, 0.6]})
+    assert s.fade == (0.3, 0.6)
+    assert s.to_config() == {"base": "LQR", "scale": 0.5, "fade": [0.3, 0.6]}
+    assert ResidualSpec.from_config(s.to_config()) == s
+    assert "fade" not in ResidualSpec().to_config()  # older run configs stay as they were

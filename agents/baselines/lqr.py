@@ -17,23 +17,32 @@ model, the lowest slewing and the lowest radial one,
 
 with the elastic frequencies ``omega_k`` and input participations of the
 full model (so the slewing pendulum is designed at its lowered frequency);
-the structural modes and the double pendulum (5-10x faster) are truncated.
-The modal coordinates are estimated by a steady-state Kalman filter of the
-two pendulum modes (known input: the applied drive accelerations) from the
-measured rope angles and rates, ``phi - phi_0 = phi_hat_k eta_k``
-(``phi_0``: rope angle at rest). Its deliberately slow tuning (angle and
-rate "noise" 0.1 rad, 0.1 rad/s against 0.01 rad/s^2 process noise) keeps
-the tower-torsion mode (about 4 rad/s, also seen in ``phi_x``) out of the
-loop: with raw rope-angle feedback the undamped torsion mode of the full
-linearisation is driven unstable (growth about 1 1/s); with the filter its
-growth rate on the full 26-state undamped linearisation is at most about
-0.03 1/s (spectral radius <= 1.0033 per 0.1 s at the points checked), slow
-against an episode, and below the decay of 1 % structural damping.
+the faster modes are not controlled. The modal coordinates are estimated by
+a steady-state Kalman filter (known input: the applied drive accelerations)
+from the measured rope angles and rates, ``phi - phi_0 = sum_k phi_hat_k
+eta_k`` (``phi_0``: rope angle at rest). Its deliberately slow tuning (angle
+and rate "noise" 0.1 rad, 0.1 rad/s against 0.01 rad/s^2 process noise)
+keeps the fast content of the rope angles out of the loop.
+
+The filter also carries, as *estimated but not fed back* modes (gain zero),
+the next modes the rope angles see (``observer_modes``): the tower torsion
+and the double pendulum in slewing, the double pendulum radially, all near
+4 rad/s for the reference crane. Without them the filter reads their 4 rad/s
+content as pendulum motion and the loop pumps energy into them: on the full
+26-state linearisation (:func:`closed_loop`, true randomised stiffness, 1 %
+structural damping) the double-pendulum / torsion pair then grows at up to
+0.05 1/s (episode seed 5019 of the training range: 0.049 1/s at the start,
+0.011 1/s at the target, where the crane then never meets the sway tolerance
+and times out), and every episode checked had a growing mode. With them the
+growth is below 1e-3 1/s at every scheduling node and between nodes (0.0065
+1/s at one node where the randomised torsion stiffness moves the torsion
+mode across the double pendulum; the undamped double pendulum itself stays
+at |z| = 1, as in the open-loop model).
 
 Control law
 -----------
 State ``z = [e_gamma, e_x, e_l, de_gamma, de_x, de_l, eta_s, deta_s, eta_r,
-deta_r]`` with ``e`` the drive position relative to the target (error
+deta_r, (observer modes)]`` with ``e`` the drive position relative to the target (error
 coordinates). A discrete LQR (:func:`scipy.linalg.solve_discrete_are`, ZOH
 discretisation at the control period) gives ``K``; the command is
 
@@ -82,35 +91,59 @@ OBS_XTR, OBS_L = 2, 5
 
 
 def reduced_model(
-    model: CraneModel, x_tr: float, l: float
+    model: CraneModel, x_tr: float, l: float, observer_modes: bool = True
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Continuous reduced design model at one operating point.
+
+    Parameters
+    ----------
+    observer_modes
+        Add, after the two pendulum modes, the next modes of each direction the
+        rope angles see (see module docstring): slewing the tower torsion and
+        the double pendulum, radial the double pendulum (without payload: the
+        torsion only). Taken by frequency rank within a direction, not by kind:
+        torsion and slewing double pendulum veer (both near 4 rad/s) and swap
+        labels over the scheduling grid. Signs are aligned so that a mode's
+        rope-angle entry in its own direction is positive.
 
     Returns
     -------
     A, B
-        (10, 10) and (10, 3) of ``dz/dt = A z + B u`` (state order in the module
-        docstring; u: drive accelerations [rad/s^2, m/s^2, m/s^2]).
+        (6 + 2 m, 6 + 2 m) and (6 + 2 m, 3) of ``dz/dt = A z + B u`` with m modes
+        (state order in the module docstring, observer modes after ``deta_r``;
+        u: drive accelerations [rad/s^2, m/s^2, m/s^2]).
     phi_hat
-        (2,) rope-angle entry of the slewing (phi_x) and radial (phi_y)
-        pendulum mode shapes [rad per modal unit].
+        (m, 2) rope-angle entries (phi_x, phi_y) of the modes [rad per modal unit].
     phi0
         (2,) rope angles phi_x, phi_y at rest [rad].
     """
     res = modal_analysis(model, float(x_tr), float(l), check=False)
-    A = np.zeros((10, 10))
-    B = np.zeros((10, 3))
+    payload = model.op.payload_mass > 0
+    n_obs = {"slewing": 2 if payload else 1, "radial": 1 if payload else 0}
+    picked = []
+    for direction in ("slewing", "radial"):
+        picked.append(int(res.modes(direction=direction, kind="pendulum")[0]))
+    if observer_modes:
+        for direction in ("slewing", "radial"):
+            ranked = [int(k) for k in res.modes(direction=direction) if int(k) not in picked]
+            ranked.sort(key=lambda k: res.omega[k])
+            picked.extend(ranked[: n_obs[direction]])
+    m = len(picked)
+    A = np.zeros((6 + 2 * m, 6 + 2 * m))
+    B = np.zeros((6 + 2 * m, 3))
     A[0:3, 3:6] = np.eye(3)
     B[3:6] = np.eye(3)
-    phi_hat = np.empty(2)
-    for j, (direction, row) in enumerate((("slewing", 6), ("radial", 7))):
-        k = int(res.modes(direction=direction, kind="pendulum")[0])
+    phi_hat = np.empty((m, 2))
+    for j, k in enumerate(picked):
         shape = res.shapes[:, k]
+        row = 6 if res.directions[k] == "slewing" else 7
+        if j >= 2 and shape[row] < 0:
+            shape = -shape
         i = 6 + 2 * j
         A[i, i + 1] = 1.0
         A[i + 1, i] = -(res.omega[k] ** 2)
         B[i + 1] = shape @ res.linear.B
-        phi_hat[j] = shape[row]
+        phi_hat[j] = shape[6:8]
     return A, B, phi_hat, res.x0[6:8].copy()
 
 
@@ -119,6 +152,56 @@ def discretise(A: np.ndarray, B: np.ndarray, T: float) -> tuple[np.ndarray, np.n
     n, m = B.shape
     E = sla.expm(np.block([[A, B], [np.zeros((m, n + m))]]) * T)
     return E[:n, :n], E[:n, n:]
+
+
+def closed_loop(
+    design: dict, plant: CraneModel, x_tr: float, l: float, T: float,
+    D: np.ndarray | None = None,
+) -> tuple[float, float]:  # fmt: skip
+    """Largest closed-loop eigenvalue of an LQR design on the full linearisation.
+
+    The plant is the full linearisation (39) of ``plant`` at (``x_tr``, ``l``)
+    [m] (all mechanical DOFs and the three drives), with the damping matrix
+    ``D`` (n_m, n_m) [N s/m ...] if given, discretised exactly (ZOH) at the
+    control period ``T`` [s]; the controller is ``design`` (a :meth:`LQRPolicy.design`
+    or :meth:`LQRPolicy.scheduled` dict) with its observer, regulating to the
+    target without reference and without clipping.
+
+    Returns
+    -------
+    rho, omega
+        Spectral radius of the discrete closed loop (state and observer) and the
+        frequency [rad/s] of that eigenvalue; ``log(rho) / T`` is its growth rate [1/s].
+    """
+    lin = modal_analysis(plant, float(x_tr), float(l), check=False).linear
+    n = lin.M.shape[0]
+    n_q = n + 3
+    Mi = np.linalg.inv(lin.M)
+    A = np.zeros((2 * n_q, 2 * n_q))
+    B = np.zeros((2 * n_q, 3))
+    A[:n_q, n_q:] = np.eye(n_q)
+    A[n_q : n_q + n, :n] = -Mi @ lin.K
+    A[n_q : n_q + n, n:n_q] = -Mi @ lin.K_a
+    if D is not None:
+        A[n_q : n_q + n, n_q : n_q + n] = -Mi @ D
+    B[n_q : n_q + n] = Mi @ lin.B
+    B[n_q + n :] = np.eye(3)
+    Phi, Gam = discretise(A, B, T)
+    H = np.zeros((4, 2 * n_q))  # measured [phi_x, phi_x_dot, phi_y, phi_y_dot] (deviations)
+    H[0, 6], H[1, n_q + 6], H[2, 7], H[3, n_q + 7] = 1.0, 1.0, 1.0, 1.0
+    S = np.zeros((6, 2 * n_q))  # drive errors and speeds
+    S[0:3, n:n_q] = np.eye(3)
+    S[3:6, n_q + n :] = np.eye(3)
+    K, Lk, C, Ao, Bo = design["K"], design["L"], design["C"], design["Ao"], design["Bo"]
+    Kd, Ke = K[:, :6], K[:, 6:]
+    Pe = np.eye(Ao.shape[0]) - Lk @ C  # posterior = Pe eta_pred + Lk H x
+    Ux = -Kd @ S - Ke @ Lk @ H  # u = Ux x + Ue eta_pred
+    Ue = -Ke @ Pe
+    Acl = np.block([[Phi + Gam @ Ux, Gam @ Ue],
+                    [Ao @ Lk @ H + Bo @ Ux, Ao @ Pe + Bo @ Ue]])  # fmt: skip
+    ev = np.linalg.eigvals(Acl)
+    i = int(np.argmax(np.abs(ev)))
+    return float(np.abs(ev[i])), float(abs(np.angle(ev[i])) / T)
 
 
 class LQRPolicy:
@@ -134,6 +217,9 @@ class LQRPolicy:
         Position error [m] and speed [m/s] scales of Bryson's rule.
     n_trolley, n_rope
         Scheduling grid nodes over the episode's trolley and rope ranges.
+    observer_modes
+        Carry the torsion and double-pendulum modes in the observer (module
+        docstring); False: the pendulum modes only.
     name
         Policy name.
 
@@ -142,7 +228,7 @@ class LQRPolicy:
     nodes_x, nodes_l
         Scheduling grid [m] after :meth:`reset`.
     schedule
-        Per grid node (n_trolley, n_rope, ...): ``K`` (3, 10) LQR gains, ``L``,
+        Per grid node (n_trolley, n_rope, ...): ``K`` (3, 6 + 2 m) LQR gains, ``L``,
         ``Ao``, ``Bo``, ``C`` of the pendulum observer, ``phi0`` rope angles at rest.
     spectral_radius
         (n_trolley, n_rope) largest closed-loop eigenvalue modulus of the design model.
@@ -160,6 +246,7 @@ class LQRPolicy:
         process_noise: float = 0.01,
         angle_noise: float = 0.1,
         rate_noise: float = 0.1,
+        observer_modes: bool = True,
         name: str = "LQR",
     ) -> None:
         self.name = name
@@ -173,55 +260,66 @@ class LQRPolicy:
         self.process_noise = float(process_noise)
         self.angle_noise = float(angle_noise)
         self.rate_noise = float(rate_noise)
+        self.observer_modes = bool(observer_modes)
         self._k = 0
 
     # ---------------------------------------------------------------- design
-    def weights(self, x_tr: float, L: float) -> tuple[np.ndarray, np.ndarray]:
-        """Q (10, 10) and R (3, 3) at trolley position ``x_tr`` and pendulum length ``L``."""
+    def weights(self, x_tr: float, L: float, m: int = 2) -> tuple[np.ndarray, np.ndarray]:
+        """Q (6 + 2 m, 6 + 2 m) and R (3, 3) at trolley position ``x_tr`` and pendulum
+        length ``L`` [m] for ``m`` modes (their entries zero here; see :meth:`design`)."""
         r = max(x_tr, 1.0)  # [m] radius converting slewing angles to payload metres
         sp = self.position_weight
         sv = self.speed_weight
         q = np.array([
             (r / sp) ** 2, 1 / sp**2, 1 / sp**2,
             (r / sv) ** 2, 1 / sv**2, 1 / sv**2,
-            0.0, 0.0, 0.0, 0.0,
+            *([0.0] * (2 * m)),
         ])  # fmt: skip
         Q = np.diag(q)
         R = np.diag(1.0 / self._a_max**2)
         return Q, R
 
     def design(self, model: CraneModel, x_tr: float, l: float, T: float) -> dict:
-        """Discrete LQR and pendulum observer at one operating point.
+        """Discrete LQR and modal observer at one operating point (m modes).
 
         Returns
         -------
         dict
-            ``K`` (3, 10) on the reduced state, ``L`` (4, 4) Kalman gain of the
-            pendulum observer, ``Ao`` (4, 4), ``Bo`` (4, 3), ``C`` (4, 4) of the
-            pendulum part (measured ``[phi_x - phi0_x, phi_x_dot, phi_y - phi0_y,
-            phi_y_dot]``), ``phi0`` (2,), ``Ad``, ``Bd`` and the closed-loop
-            eigenvalues ``eig`` of the design model under state feedback.
+            ``K`` (3, 6 + 2 m) on the reduced state (zero on the observer modes),
+            ``L`` (2 m, 4) Kalman gain of the modal observer, ``Ao`` (2 m, 2 m),
+            ``Bo`` (2 m, 3), ``C`` (4, 2 m) of the modal part (measured
+            ``[phi_x - phi0_x, phi_x_dot, phi_y - phi0_y, phi_y_dot]``), ``phi0``
+            (2,), ``Ad``, ``Bd`` and the closed-loop eigenvalues ``eig`` of the
+            controlled part (drives and pendulum modes) under state feedback.
         """
-        A, B, phi_hat, phi0 = reduced_model(model, x_tr, l)
+        A, B, phi_hat, phi0 = reduced_model(model, x_tr, l, self.observer_modes)
+        m = len(phi_hat)
         Ad, Bd = discretise(A, B, T)
         L = l + model.op.sling_length if model.op.payload_mass > 0 else l
-        Q, R = self.weights(x_tr, L)
+        Q, R = self.weights(x_tr, L, m)
         w_p = math.sqrt(model.params.g / L)
         # sway cost on the payload displacement relative to the trolley, L phi [m]
+        # (the pendulum modes only: the observer modes are estimated, not weighted)
         for j in range(2):
             i = 6 + 2 * j
-            c = L * phi_hat[j] / self.sway_weight
+            c = L * phi_hat[j, j] / self.sway_weight
             Q[i, i] = c**2
             Q[i + 1, i + 1] = (c / w_p) ** 2
-        P = sla.solve_discrete_are(Ad, Bd, Q, R)
-        K = np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad)
-        eig = np.linalg.eigvals(Ad - Bd @ K)
-        # steady-state Kalman filter of the two pendulum modes (drives are measured exactly)
+        # LQR on drives and pendulum modes; the observer modes get no feedback (K = 0)
+        c = slice(0, 10)
+        P = sla.solve_discrete_are(Ad[c, c], Bd[c], Q[c, c], R)
+        K = np.zeros((3, 6 + 2 * m))
+        K[:, c] = np.linalg.solve(R + Bd[c].T @ P @ Bd[c], Bd[c].T @ P @ Ad[c, c])
+        eig = np.linalg.eigvals(Ad[c, c] - Bd[c] @ K[:, c])
+        # steady-state Kalman filter of the modes (drives are measured exactly);
+        # measured [phi_x - phi0_x, phi_x_dot, phi_y - phi0_y, phi_y_dot]
         Ao, Bo = Ad[6:, 6:], Bd[6:]
-        C = np.diag([phi_hat[0], phi_hat[0], phi_hat[1], phi_hat[1]])
-        s_acc = self.process_noise * np.abs(np.array([phi_hat[0], phi_hat[1]])) ** -1
-        W = np.diag([(0.5 * T**2 * s_acc[0]) ** 2, (T * s_acc[0]) ** 2,
-                     (0.5 * T**2 * s_acc[1]) ** 2, (T * s_acc[1]) ** 2])  # fmt: skip
+        C = np.zeros((4, 2 * m))
+        C[0, 0::2] = C[1, 1::2] = phi_hat[:, 0]
+        C[2, 0::2] = C[3, 1::2] = phi_hat[:, 1]
+        main = np.abs(phi_hat).max(axis=1)  # rope-angle entry of each mode's own direction
+        s_acc = self.process_noise / main
+        W = np.diag(np.ravel(np.column_stack([(0.5 * T**2 * s_acc) ** 2, (T * s_acc) ** 2])))
         V = np.diag(np.array([self.angle_noise, self.rate_noise] * 2) ** 2)
         S = sla.solve_discrete_are(Ao.T, C.T, W, V)
         Lk = S @ C.T @ np.linalg.inv(C @ S @ C.T + V)
@@ -257,7 +355,8 @@ class LQRPolicy:
         self.ref_acc = table
         self.ref_err = err
         self.ref_vel = vel
-        self.eta = np.zeros(4)  # predicted pendulum modal state [eta_s, deta_s, eta_r, deta_r]
+        # predicted modal state [eta_s, deta_s, eta_r, deta_r, observer modes...]
+        self.eta = np.zeros(self.schedule["Ao"].shape[-1])
         self._post = None  # (posterior eta, Ao, Bo) of the last act(), for applied()
         self._k = 0
 
@@ -292,11 +391,11 @@ class LQRPolicy:
         y = np.array([o[OBS_PHI[0]] - d["phi0"][0], o[OBS_PHID[0]],
                       o[OBS_PHI[1]] - d["phi0"][1], o[OBS_PHID[1]]])  # fmt: skip
         eta = self.eta + d["L"] @ (y - d["C"] @ self.eta)  # measurement update
-        z = np.empty(10)
+        z = np.empty(6 + len(eta))
         z[0:3] = o[list(OBS_ERR)] - self.ref_err[kk]
         z[0] = (z[0] + np.pi) % (2.0 * np.pi) - np.pi
         z[3:6] = o[list(OBS_VEL)] - self.ref_vel[kk]
-        z[6:10] = eta
+        z[6:] = eta
         u = a_ref - d["K"] @ z
         action = np.clip(u / self._a_max, -1.0, 1.0).astype(np.float32)  # as the env receives it
         self._post = (eta, d["Ao"], d["Bo"])
