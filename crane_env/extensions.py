@@ -22,7 +22,10 @@ Available now (no new degrees of freedom):
     ``a_{k+1} = alpha a_k + (1 - alpha) u_k``, and the value held over step
     ``k`` is the exact step mean ``u_k + (a_k - u_k) (tau / dt) (1 - alpha)``,
     so the drive speeds at the step boundaries are those of the continuous lag.
-    Needs the ``*_cmd`` columns of a campaign to be identified.
+    Compiled in :func:`crane_env.kernels.integrate_lagged` (the envs'
+    ``effects=``, :meth:`ExtendedCraneModel.step`); :func:`lag_filter` is the
+    same filter in Python. Needs the ``*_cmd`` columns of a campaign to be
+    identified.
 
 With extra degrees of freedom (the ``"extended"`` kernel variant of
 :mod:`crane_env.derivation`, 13 mechanical DOFs; a DOF whose extension is off
@@ -384,11 +387,13 @@ class ExtendedCraneModel(CraneModel):
       rope length of the initial state of every :meth:`simulate` (cached per
       position) or by :meth:`set_damping_position`; :meth:`step` sets it at
       the first call if it was never set.
-    * Drive lag: :meth:`simulate` filters the commands per integrator step;
-      :meth:`step` keeps the lag state between calls (:meth:`reset_drive_lag`
-      at the start of an episode). :meth:`advance` and
-      :class:`crane_env.model.BatchModel` bypass the lag (they apply the
-      commands directly).
+    * Drive lag: :meth:`simulate` filters the commands per integrator step
+      (:func:`lag_filter`); :meth:`step` runs the lag in the compiled step
+      (:func:`crane_env.kernels.integrate_lagged`) and keeps the lag state
+      between calls (:meth:`reset_drive_lag` at the start of an episode).
+      :meth:`advance` and :class:`crane_env.model.BatchModel` bypass the lag
+      (they apply the commands directly); the envs run it per sub-environment
+      (``effects={"drive_lag": ...}``, :mod:`crane_env.envs.core`).
     """
 
     def __init__(
@@ -448,26 +453,30 @@ class ExtendedCraneModel(CraneModel):
 
     def step(self, x: np.ndarray, a_cmd: Sequence[float], duration: float
              ) -> tuple[np.ndarray, dict]:  # fmt: skip
-        """:meth:`CraneModel.step` with the lag state carried between calls."""
+        """:meth:`CraneModel.step` with the lag state carried between calls.
+
+        The lag runs in the compiled step (:func:`crane_env.kernels.integrate_lagged`,
+        the same discretisation as :func:`lag_filter`); ``info["applied"]`` is the
+        mean of the lagged, then limited accelerations [rad/s^2, m/s^2, m/s^2].
+        """
         if self._damped and not self._d_set:
             self.set_damping_position(float(x[11]), float(x[12]))
         if self.tau <= 0.0:
             return super().step(x, a_cmd, duration)
-        n = round(duration / self.dt)
-        u = np.tile(np.asarray(a_cmd, dtype=float), (max(n, 1), 1))
-        a, self._lag = lag_filter(u, self.tau, self.dt, self._lag)
-        x1 = np.array(x, dtype=float)
-        applied = np.zeros(3)
-        n_sat = 0
-        status = "ok"
-        for k in range(len(a)):
-            x1, info = super().step(x1, a[k], self.dt)
-            applied += info["applied"] / len(a)
-            n_sat += info["saturated_steps"]
-            status = info["status"]
-            if status != "ok":
-                break
-        return x1, {"status": status, "applied": applied, "saturated_steps": n_sat}
+        from crane_env import kernels as _k
+        from crane_env.model import _check_input, _n_steps
+
+        n = _n_steps(duration, self.dt)
+        x1 = np.array(x, dtype=np.float64)
+        a = np.asarray(a_cmd, dtype=np.float64)
+        _check_input(x1, a, self.n_x)
+        self._lag = np.array(self._lag, dtype=np.float64)  # C-contiguous (3,), updated in place
+        applied = np.empty(3)
+        status, n_sat = _k.integrate_lagged(
+            self._variant, x1, a, self._lag, self.tau, self.p, self.D, self.frozen, self.lim,
+            self.dt, n, applied, self.tab_a, self.tab_b,
+        )  # fmt: skip
+        return x1, {"status": _k.STATUS_TEXT[status], "applied": applied, "saturated_steps": n_sat}
 
     def simulate(
         self,

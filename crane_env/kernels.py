@@ -21,6 +21,17 @@ limit with its maximum acceleration (``v^2 <= 2 a_max d`` after the step).
 Starting inside the limits, a drive never passes them. Within a step the
 drive coordinates are then polynomials of degree two, which every
 Runge-Kutta method of order >= 2 integrates exactly.
+
+Drive lag (the ``drive_lag`` extension, :func:`integrate_lagged`,
+:func:`integrate_batch_lagged`): the drives follow the commanded
+accelerations ``u`` through a first-order lag ``tau a' + a = u`` before the
+limits above. With ``u`` held over each integrator step, ``alpha =
+exp(-dt / tau)`` and ``beta = (tau / dt) (1 - alpha)``, the command that goes
+into the limits in a step is the exact step mean of the lag output,
+``u + (a - u) beta``, and the lag state becomes ``alpha a + (1 - alpha) u``
+(as :func:`crane_env.extensions.lag_filter`); without limiting, the drive
+speeds at the step boundaries are those of the continuous lag. ``tau <= 0``
+is no lag (exactly :func:`integrate`).
 """
 
 from __future__ import annotations
@@ -224,14 +235,10 @@ def _finite_and_bounded(x):
 
 
 @njit(cache=True, nogil=True)
-def integrate(variant, x, a_cmd, p, D, frozen, lim, dt, n_steps, a_mean, tab_a, tab_b):
-    """Advance ``x`` in place by ``n_steps`` fixed steps of ``dt`` with commanded ``a_cmd``.
-
-    Explicit Runge-Kutta with the Butcher tableau ``(tab_a, tab_b)`` (see
-    :mod:`crane_env.tableaux`; the stage times are implied, the system being
-    autonomous within a step). Writes the mean applied drive accelerations
-    to ``a_mean`` (3). Returns ``(status, n_saturated_steps)``.
-    """
+def _integrate(variant, x, a_cmd, lagged, lag, alpha, beta, p, D, frozen, lim, dt, n_steps,
+               a_mean, tab_a, tab_b):  # fmt: skip
+    """Shared body of :func:`integrate` (``lagged`` False: ``lag``, ``alpha``, ``beta``
+    unused) and :func:`integrate_lagged` (``lag`` (3) updated in place)."""
     n_st = tab_b.shape[0]
     n_x = x.shape[0]
     n_m = D.shape[0]
@@ -244,11 +251,17 @@ def integrate(variant, x, a_cmd, p, D, frozen, lim, dt, n_steps, a_mean, tab_a, 
     K = np.empty((n_st, n_x))
     xs = np.empty(n_x)
     a = np.empty(N_A)
+    u = np.empty(N_A)  # command into the limits: a_cmd, or the step mean of the lag output
     for i in range(N_A):
         a_mean[i] = 0.0
+        u[i] = a_cmd[i]
     n_sat = 0
     for _ in range(n_steps):
-        if drive_accel(x, a_cmd, lim, dt, a):
+        if lagged:
+            for i in range(N_A):
+                u[i] = a_cmd[i] + (lag[i] - a_cmd[i]) * beta
+                lag[i] = alpha * lag[i] + (1.0 - alpha) * a_cmd[i]
+        if drive_accel(x, u, lim, dt, a):
             n_sat += 1
         for i in range(N_A):
             a_mean[i] += a[i] / n_steps
@@ -273,6 +286,46 @@ def integrate(variant, x, a_cmd, p, D, frozen, lim, dt, n_steps, a_mean, tab_a, 
 
 
 @njit(cache=True, nogil=True)
+def integrate(variant, x, a_cmd, p, D, frozen, lim, dt, n_steps, a_mean, tab_a, tab_b):
+    """Advance ``x`` in place by ``n_steps`` fixed steps of ``dt`` with commanded ``a_cmd``.
+
+    Explicit Runge-Kutta with the Butcher tableau ``(tab_a, tab_b)`` (see
+    :mod:`crane_env.tableaux`; the stage times are implied, the system being
+    autonomous within a step). Writes the mean applied drive accelerations
+    to ``a_mean`` (3). Returns ``(status, n_saturated_steps)``.
+    """
+    return _integrate(
+        variant, x, a_cmd, False, a_mean, 0.0, 0.0, p, D, frozen, lim, dt, n_steps, a_mean,
+        tab_a, tab_b,
+    )  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def integrate_lagged(
+    variant, x, a_cmd, lag, tau, p, D, frozen, lim, dt, n_steps, a_mean, tab_a, tab_b
+):
+    """:func:`integrate` with the drives following ``a_cmd`` through a first-order lag.
+
+    ``lag`` (3) is the lag output (the drive accelerations before the limits,
+    [rad/s^2, m/s^2, m/s^2]; zero for drives at rest), updated in place step
+    by step (module docstring, drive lag); ``tau`` the time constant [s].
+    ``a_mean`` gets the mean applied (lagged, then limited) accelerations. On
+    a non-zero status the lag stops with the state, at the failing step.
+    ``tau <= 0``: exactly :func:`integrate`, and ``lag`` is set to ``a_cmd``.
+    """
+    if not tau > 0.0:
+        for i in range(N_A):
+            lag[i] = a_cmd[i]
+        return integrate(variant, x, a_cmd, p, D, frozen, lim, dt, n_steps, a_mean, tab_a, tab_b)
+    alpha = math.exp(-dt / tau)
+    beta = tau / dt * (1.0 - alpha)
+    return _integrate(
+        variant, x, a_cmd, True, lag, alpha, beta, p, D, frozen, lim, dt, n_steps, a_mean,
+        tab_a, tab_b,
+    )  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
 def integrate_batch(
     variant, X, A, P, D, F, lim, dt, n_steps, A_mean, status, n_sat, tab_a, tab_b
 ):
@@ -289,6 +342,28 @@ def integrate_batch(
         s, m = integrate(
             variant, X[n], A[n], P[n], D[n], F[n], lim[n], dt, n_steps, A_mean[n], tab_a, tab_b
         )
+        status[n] = s
+        n_sat[n] = m
+
+
+@njit(cache=True, nogil=True)
+def integrate_batch_lagged(
+    variant, X, A, LAG, TAU, P, D, F, lim, dt, n_steps, A_mean, status, n_sat, tab_a, tab_b
+):
+    """:func:`integrate_lagged` for N cranes: :func:`integrate_batch` with a drive lag.
+
+    ``LAG`` (N, 3) holds each crane's lag output (updated in place), ``TAU``
+    (N,) its time constant [s] (``<= 0``: no lag, exactly :func:`integrate_batch`
+    for that row). Other shapes as for :func:`integrate_batch`; a crane whose
+    status is already non-zero is skipped (state and lag left as they were).
+    """
+    for n in range(X.shape[0]):
+        if status[n] != OK:
+            continue
+        s, m = integrate_lagged(
+            variant, X[n], A[n], LAG[n], TAU[n], P[n], D[n], F[n], lim[n], dt, n_steps,
+            A_mean[n], tab_a, tab_b,
+        )  # fmt: skip
         status[n] = s
         n_sat[n] = m
 
