@@ -294,8 +294,6 @@ def test_env_with_extensions(effects):
         obs, r, term, trunc, info = env.step(env.action_space.sample())
         assert np.isfinite(obs).all() and np.isfinite(r)
     assert env.episode.x.shape == (32,)
-    with pytest.raises(ValueError, match="not env options"):
-        CraneTransportEnv(effects={"drive_lag": {"tau": 0.2}})
 
 
 def test_env_with_damping_extensions():
@@ -323,5 +321,3 @@ def test_env_with_damping_extensions():
     np.testing.assert_allclose(m.D, D, rtol=1e-12, atol=1e-12)
     # zeta 0.05 at omega ~0.5-1 rad/s over 30 s: energy falls to exp(-2 zeta omega t) ~ 0.05-0.2
     assert e_d < 0.4 * e_ref
-    with pytest.raises(ValueError, match="drive_lag"):
-        CraneSwayDampingEnv(effects={"drive_lag": {"tau": 0.2}})

@@ -119,6 +119,9 @@ class Episode:
     last_action: tuple[float, float, float] = (0.0, 0.0, 0.0)  # normalised, clipped
     distance: float = 0.0  # [m] payload to target at the previous step
     done_reason: str = ""
+    #: (3,) drive-lag output [rad/s^2, m/s^2, m/s^2] (``drive_lag`` effect; zero at the
+    #: reset: drives at rest); None without the effect
+    lag: np.ndarray | None = None
 
 
 class TaskCore:
@@ -211,12 +214,11 @@ class TaskCore:
         from crane_env.extensions import DOF_EXTENSIONS, validate_effects
 
         effects = validate_effects(effects)
-        if "drive_lag" in effects:  # the compiled step holds the commanded acceleration
-            raise ValueError(
-                "effects ['drive_lag'] are not env options: the env's compiled step applies "
-                "the commanded accelerations without a lag; it takes the damping extensions "
-                f"and the ones that add degrees of freedom: {list(DOF_EXTENSIONS)}"
-            )
+        # drive lag: time constant [s] of the compiled lagged step (None: no lag); the lag
+        # state lives in each episode (Episode.lag), the episode's model is left as it is
+        self.drive_lag_tau: float | None = (
+            effects["drive_lag"]["tau"] if "drive_lag" in effects else None
+        )
         # damping extensions set the modal damping ratios (eq. 40) of the episode's model
         self.damping = {"structural": self.structural_damping}
         if "structural_damping" in effects:  # overrides the argument
@@ -330,6 +332,7 @@ class TaskCore:
             target=target,
             target_point=target_point,
             x=x,
+            lag=None if self.drive_lag_tau is None else np.zeros(3),
         )
         ep.distance = self._distance(ep, model.points(x)["payload"])
         return ep
@@ -378,6 +381,43 @@ class TaskCore:
             raise ValueError(f"action must be finite, got {a}")
         return np.minimum(np.maximum(a, -1.0), 1.0) * self.a_max
 
+    def advance(self, ep: Episode, a_cmd: np.ndarray, n_steps: int) -> tuple[int, int, np.ndarray]:
+        """Integrate the episode's model ``n_steps`` integrator steps with commands ``a_cmd``.
+
+        ``ep.x`` (and with the ``drive_lag`` effect ``ep.lag``) advance only if
+        the status is OK: on a blow-up they keep their last finite values.
+        Returns ``(status code, saturated steps, mean applied accelerations (3)
+        [rad/s^2, m/s^2, m/s^2])``, as :meth:`crane_env.model.CraneModel.advance`.
+        """
+        m = ep.model
+        x_new = ep.x.copy()
+        if ep.lag is None:
+            status, n_sat, applied = m.advance(x_new, a_cmd, n_steps)
+        else:
+            lag = ep.lag.copy()
+            applied = np.empty(3)
+            status, n_sat = _k.integrate_lagged(
+                m._variant, x_new, a_cmd, lag, self.drive_lag_tau, m.p, m.D, m.frozen, m.lim,
+                m.dt, n_steps, applied, m.tab_a, m.tab_b,
+            )  # fmt: skip
+            if status == _k.OK:
+                ep.lag = lag
+        if status == _k.OK:
+            ep.x = x_new
+        return status, n_sat, applied
+
+    def reset_info(self, ep: Episode) -> dict[str, Any]:
+        """Info of a reset (single env and each reset row of the vector env)."""
+        info: dict[str, Any] = {
+            "randomization": dict(ep.drawn),
+            "target": ep.target.copy(),
+            "target_point": ep.target_point.copy(),
+            "payload_mass": ep.op.payload_mass,
+        }
+        if ep.lag is not None:
+            info["drive_lag_state"] = ep.lag.copy()
+        return info
+
     def observe(
         self, ep: Episode, pts: np.ndarray, sens: np.ndarray, rng: np.random.Generator
     ) -> np.ndarray:
@@ -425,6 +465,8 @@ class TaskCore:
         dt = self.control_period
         ep.steps += 1
         info: dict[str, Any] = {"saturated": bool(n_sat > 0), "applied_acceleration": applied}
+        if ep.lag is not None:  # drive_lag: the lag output after the step (before the limits)
+            info["drive_lag_state"] = ep.lag.copy()
         if status != _k.OK:
             ep.done_reason = f"numerical instability: {_k.STATUS_TEXT[status]}"
             terms = {

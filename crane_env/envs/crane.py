@@ -88,13 +88,7 @@ class CraneEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
         return self.core.observe(self.episode, self._pts[0], self._sens[0], self.np_random)
 
     def _reset_info(self) -> dict[str, Any]:
-        ep = self.episode
-        return {
-            "randomization": dict(ep.drawn),
-            "target": ep.target.copy(),
-            "target_point": ep.target_point.copy(),
-            "payload_mass": ep.op.payload_mass,
-        }
+        return self.core.reset_info(self.episode)
 
     # ------------------------------------------------------------------- API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -118,10 +112,9 @@ class CraneEnv(gym.Env[np.ndarray, np.ndarray], EzPickle):
             raise RuntimeError("call reset() before step()")
         ep = self.episode
         a_cmd = self.core.command(action)
-        x_new = ep.x.copy()
-        status, n_sat, applied = ep.model.advance(x_new, a_cmd, self._n_steps)
-        if status == _k.OK:  # on a blow-up keep the last finite state for the observation
-            ep.x = x_new
+        # on a blow-up ep.x keeps the last finite state for the observation
+        status, n_sat, applied = self.core.advance(ep, a_cmd, self._n_steps)
+        if status == _k.OK:
             self._observe_kernels()
         reward, terminated, info = self.core.evaluate(
             ep, action, self._pts[0], status, n_sat, applied
@@ -166,7 +159,12 @@ trolley `x_tr_ddot` (0.4 m/s^2) and hoist `l_ddot` (0.5 m/s^2; positive lowers
 the hook). Held for one control period (0.1 s by default). The drive model
 enforces speed and position limits; when it cuts a command,
 `info["saturated"]` is True and `info["applied_acceleration"]` holds what was
-applied. A non-finite action raises `ValueError`.
+applied (the mean over the control period). With the `drive_lag` effect the
+drives follow the command through a first-order lag of time constant `tau`
+[s] before those limits (`info["applied_acceleration"]` is then the lagged,
+limited mean; the lag output, zero at every reset, is
+`info["drive_lag_state"]` [rad/s^2, m/s^2, m/s^2]). A non-finite action
+raises `ValueError`.
 
 ## Observation Space
 
@@ -225,9 +223,10 @@ for its accuracy), `structural_damping` (modal damping ratio of the structural
 modes, eq. (40), default 0.01; the paper's model itself is undamped), `effects`
 (model extensions of `crane_env.extensions` by name with their parameters, e.g.
 `{{"rope_elasticity": {{"ea_per_fall": 2e6}}, "pendulum_damping": {{"zeta_p": 0.01}}}}`:
-`structural_damping` (overrides the argument of that name), `pendulum_damping`
-and the three that add degrees of freedom; not `drive_lag`, which the compiled
-step cannot apply; `full_state` still reports the 26 base states).
+`structural_damping` (overrides the argument of that name), `pendulum_damping`,
+`drive_lag` (`{{"drive_lag": {{"tau": 0.3}}}}`: first-order lag of the drive
+accelerations, see the action space) and the three that add degrees of
+freedom; `full_state` still reports the 26 base states and no lag state).
 
 ## Version History
 

@@ -4,8 +4,10 @@
 vectorization_mode="vector_entry_point")`` builds :class:`CraneVectorEnv`:
 each sub-environment draws its own episode (own parameters, operating point,
 modal basis) from its own generator, and the physics of all N advances in one
-call of :func:`crane_env.kernels.integrate_batch`. Seeded with ``seed``, sub-env
-``i`` behaves exactly like a single env reset with ``seed + i``.
+call of :func:`crane_env.kernels.integrate_batch` (with the ``drive_lag``
+effect :func:`crane_env.kernels.integrate_batch_lagged`, one lag state per
+row, zeroed when the row resets). Seeded with ``seed``, sub-env ``i`` behaves
+exactly like a single env reset with ``seed + i``.
 """
 
 from __future__ import annotations
@@ -81,6 +83,10 @@ class CraneVectorEnv(VectorEnv):
         self._S = np.tile(self.core.imu, (num_envs, 1))
         self._done = np.zeros(num_envs, dtype=bool)
         self._obs = np.zeros((num_envs, len(self.core.obs_low)), dtype=np.float32)
+        tau = self.core.drive_lag_tau
+        # drive_lag: per-row lag output [rad/s^2, m/s^2, m/s^2] and time constant [s]
+        self._lag = None if tau is None else np.zeros((num_envs, 3))
+        self._tau = None if tau is None else np.full(num_envs, tau)
 
     # ------------------------------------------------------------------ helpers
     def _new_episode(self, i: int, options: dict | None) -> None:
@@ -94,6 +100,8 @@ class CraneVectorEnv(VectorEnv):
         else:
             self._batch.set_model(i, ep.model)
         self.X[i] = ep.x
+        if self._lag is not None:
+            self._lag[i] = ep.lag  # zero: drives at rest
 
     def _kernel_observe(self) -> None:
         """Points and IMU signals of all rows in one compiled call; sync the episode states."""
@@ -101,6 +109,8 @@ class CraneVectorEnv(VectorEnv):
         _k.observe_batch(b._variant, self.X, b.P, self._S, self._pts, self._sens)
         for i in range(self.num_envs):
             self.episodes[i].x = self.X[i].copy()
+            if self._lag is not None:
+                self.episodes[i].lag = self._lag[i].copy()
 
     def _observe_rows(self, rows) -> None:
         self._kernel_observe()
@@ -109,13 +119,7 @@ class CraneVectorEnv(VectorEnv):
             self._obs[i] = self.core.observe(ep, self._pts[i], self._sens[i], self._rngs[i])
 
     def _reset_info(self, i: int) -> dict:
-        ep = self.episodes[i]
-        return {
-            "randomization": dict(ep.drawn),
-            "target": ep.target.copy(),
-            "target_point": ep.target_point.copy(),
-            "payload_mass": ep.op.payload_mass,
-        }
+        return self.core.reset_info(self.episodes[i])
 
     # ---------------------------------------------------------------------- API
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
@@ -158,13 +162,21 @@ class CraneVectorEnv(VectorEnv):
         b = self._batch
         applied = np.zeros((n, 3))
         n_sat = np.zeros(n, dtype=np.int64)
-        _k.integrate_batch(
-            b._variant, self.X, A, b.P, b.D, b.F, b.lim, b.dt, self._n_steps, applied, status,
-            n_sat,
-            b.tab_a, b.tab_b,
-        )  # fmt: skip
+        if self._lag is None:
+            _k.integrate_batch(
+                b._variant, self.X, A, b.P, b.D, b.F, b.lim, b.dt, self._n_steps, applied,
+                status, n_sat, b.tab_a, b.tab_b,
+            )  # fmt: skip
+        else:
+            lag_prev = self._lag.copy()
+            _k.integrate_batch_lagged(
+                b._variant, self.X, A, self._lag, self._tau, b.P, b.D, b.F, b.lim, b.dt,
+                self._n_steps, applied, status, n_sat, b.tab_a, b.tab_b,
+            )  # fmt: skip
         failed = (status != _k.OK) & (status != -1)
-        self.X[failed] = X_prev[failed]
+        self.X[failed] = X_prev[failed]  # as a single env: keep the last finite state
+        if self._lag is not None:
+            self._lag[failed] = lag_prev[failed]
         self._kernel_observe()
         row_info: list[dict] = [{} for _ in range(n)]
         for i in resetting:  # one observation (one noise draw) per row and step, as a single env
