@@ -156,6 +156,10 @@ class ResidualController:
     def observe(self, obs: np.ndarray, info: dict) -> np.ndarray:
         """The agent's observation: ``obs`` followed by the base command for it."""
         self.base_action = np.asarray(self.base.act(obs, info), dtype=np.float32)
+        if not np.all(np.isfinite(self.base_action)):
+            raise FloatingPointError(
+                f"residual base controller {self.spec.base} returned {self.base_action}"
+            )
         self.authority = fade_factor(self.spec.fade, obs)
         return np.concatenate([np.asarray(obs, dtype=np.float32), self.base_action])
 

@@ -297,3 +297,37 @@ def test_lqr_arrives_where_the_pendulum_only_observer_timed_out():
             break
     assert info["success"], info.get("termination_reason")
     assert info["time_s"] < 100.0
+
+
+@pytest.mark.parametrize("seed", [6013, 6029])
+def test_lqr_interpolated_observer_is_stable_between_nodes(seed):
+    """Heavy-payload training episodes (1317 kg, 2160 kg) where the radial double
+    pendulum veers with the jib's radial bending: with it in the observer the
+    interpolated filter between scheduling nodes was unstable on the full model
+    (measured growth 6.5 and 3.7 1/s); the LQR now leaves it out there (radial_separated).
+    Checked on a 3 x 5 grid between the nodes: growth below 0.005 1/s."""
+    from agents.baselines.lqr import closed_loop
+
+    env = gym.make("crane_env/CraneTransport-v0")
+    env.reset(seed=seed)
+    ctx, ep = context_from_env(env), env.unwrapped.episode
+    p = LQRPolicy()
+    p.reset(ctx)
+    assert not p.radial_observer
+    T = ctx.control_period
+    for x in np.linspace(p.nodes_x[0], p.nodes_x[-1], 3):
+        for l in np.geomspace(p.nodes_l[0], p.nodes_l[-1], 5):
+            rho, _ = closed_loop(p.scheduled(x, l), ep.model, x, l, T, ep.model.D)
+            assert math.log(rho) / T < 0.005, (x, l)
+
+
+def test_lqr_restarts_a_diverged_observer():
+    env = _env({**ISSUE_POINT, "trolley_target": 10.0, "rope_target": 8.0})
+    obs, info = env.reset(seed=0)
+    p = LQRPolicy()
+    p.reset(context_from_env(env))
+    p.act(obs, info)
+    p.eta[:] = np.inf
+    with pytest.warns(UserWarning, match="observer diverged"):
+        a = p.act(obs, info)
+    assert np.all(np.isfinite(a)) and p.observer_resets == 1

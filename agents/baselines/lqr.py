@@ -73,6 +73,7 @@ grid).
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import scipy.linalg as sla
@@ -88,11 +89,21 @@ OBS_VEL = (1, 4, 7)  # gamma_dot [rad/s], x_tr_dot [m/s], l_dot [m/s]
 OBS_PHI = (8, 9)  # phi_x, phi_y [rad]
 OBS_PHID = (10, 11)  # phi_x_dot, phi_y_dot [rad/s]
 OBS_XTR, OBS_L = 2, 5
+#: |predicted rope angle or rate| [rad, rad/s] beyond which the observer has diverged
+OBSERVER_BOUND = 10.0
+#: the radial double pendulum joins the observer only where it stays below this share of
+#: the next radial mode's frequency (heavy payloads lift it into the jib's radial bending)
+RADIAL_SEPARATION = 0.8
 
 
 def reduced_model(
-    model: CraneModel, x_tr: float, l: float, observer_modes: bool = True
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    model: CraneModel,
+    x_tr: float,
+    l: float,
+    observer_modes: bool = True,
+    reference: dict[str, np.ndarray] | None = None,
+    radial: bool = True,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
     """Continuous reduced design model at one operating point.
 
     Parameters
@@ -101,50 +112,101 @@ def reduced_model(
         Add, after the two pendulum modes, the next modes of each direction the
         rope angles see (see module docstring): slewing the tower torsion and
         the double pendulum, radial the double pendulum (without payload: the
-        torsion only). Taken by frequency rank within a direction, not by kind:
-        torsion and slewing double pendulum veer (both near 4 rad/s) and swap
-        labels over the scheduling grid. Signs are aligned so that a mode's
-        rope-angle entry in its own direction is positive.
+        torsion only), taken by frequency rank within a direction.
+    radial
+        Include the radial observer mode (see :func:`radial_separated`).
+    reference
+        Shapes returned by the call at another scheduling node: each direction's
+        observer modes are expressed in the basis of their subspace closest to
+        the reference's (orthogonal Procrustes in the mass metric), and the
+        pendulum modes take the reference's sign. Torsion and slewing double
+        pendulum veer (both near 4 rad/s): single mode shapes rotate within
+        their plane across the grid, the plane does not, so the basis stays
+        smooth and the gains interpolate. Without a reference the observer
+        modes' rope-angle entries in their own direction are made positive.
 
     Returns
     -------
     A, B
-        (6 + 2 m, 6 + 2 m) and (6 + 2 m, 3) of ``dz/dt = A z + B u`` with m modes
-        (state order in the module docstring, observer modes after ``deta_r``;
-        u: drive accelerations [rad/s^2, m/s^2, m/s^2]).
+        (6 + 2 m, 6 + 2 m) and (6 + 2 m, 3) of ``dz/dt = A z + B u`` with m modal
+        coordinates (state order in the module docstring, observer modes after
+        ``deta_r``; u: drive accelerations [rad/s^2, m/s^2, m/s^2]). The
+        observer modes of one direction may be coupled (a rotated modal basis).
     phi_hat
-        (m, 2) rope-angle entries (phi_x, phi_y) of the modes [rad per modal unit].
+        (m, 2) rope-angle entries (phi_x, phi_y) of the coordinates [rad per unit].
     phi0
         (2,) rope angles phi_x, phi_y at rest [rad].
+    shapes
+        The bases used, per key ``"pendulum"`` (n_m, 2), ``"slewing"``, ``"radial"``
+        (n_m, k): pass as ``reference`` at the neighbouring nodes.
     """
     res = modal_analysis(model, float(x_tr), float(l), check=False)
+    M = res.linear.M
     payload = model.op.payload_mass > 0
-    n_obs = {"slewing": 2 if payload else 1, "radial": 1 if payload else 0}
-    picked = []
-    for direction in ("slewing", "radial"):
-        picked.append(int(res.modes(direction=direction, kind="pendulum")[0]))
+    n_obs = {"slewing": 2 if payload else 1, "radial": 1 if payload and radial else 0}
+    pend = [int(res.modes(direction=d, kind="pendulum")[0]) for d in ("slewing", "radial")]
+    P = res.shapes[:, pend].copy()
+    w2 = [res.omega[k] ** 2 for k in pend]
+    for j in range(2):
+        ref_sign = 1.0 if reference is None else P[:, j] @ M @ reference["pendulum"][:, j]
+        if ref_sign < 0:
+            P[:, j] = -P[:, j]
+    blocks = [(P[:, [0]], np.array([[w2[0]]])), (P[:, [1]], np.array([[w2[1]]]))]
+    shapes = {"pendulum": P}
     if observer_modes:
-        for direction in ("slewing", "radial"):
-            ranked = [int(k) for k in res.modes(direction=direction) if int(k) not in picked]
-            ranked.sort(key=lambda k: res.omega[k])
-            picked.extend(ranked[: n_obs[direction]])
-    m = len(picked)
+        for direction, row in (("slewing", 6), ("radial", 7)):
+            ranked = sorted((int(k) for k in res.modes(direction=direction) if int(k) not in pend),
+                            key=lambda k: res.omega[k])[: n_obs[direction]]  # fmt: skip
+            if not ranked:
+                continue
+            S = res.shapes[:, ranked]
+            W = np.diag(res.omega[ranked] ** 2)
+            if reference is None:
+                R = np.diag(np.where(S[row] < 0, -1.0, 1.0))
+            else:  # orthogonal Procrustes: R = argmin |S R - S_ref|_M
+                U, _, Vt = np.linalg.svd(S.T @ M @ reference[direction])
+                R = U @ Vt
+            S = S @ R
+            shapes[direction] = S
+            blocks.append((S, R.T @ W @ R))
+    m = sum(b[0].shape[1] for b in blocks)
     A = np.zeros((6 + 2 * m, 6 + 2 * m))
     B = np.zeros((6 + 2 * m, 3))
     A[0:3, 3:6] = np.eye(3)
     B[3:6] = np.eye(3)
     phi_hat = np.empty((m, 2))
-    for j, k in enumerate(picked):
-        shape = res.shapes[:, k]
-        row = 6 if res.directions[k] == "slewing" else 7
-        if j >= 2 and shape[row] < 0:
-            shape = -shape
-        i = 6 + 2 * j
-        A[i, i + 1] = 1.0
-        A[i + 1, i] = -(res.omega[k] ** 2)
-        B[i + 1] = shape @ res.linear.B
-        phi_hat[j] = shape[6:8]
-    return A, B, phi_hat, res.x0[6:8].copy()
+    j = 0
+    for S, Kb in blocks:
+        idx = [6 + 2 * (j + c) for c in range(S.shape[1])]
+        for c, i in enumerate(idx):
+            A[i, i + 1] = 1.0
+            for c2, i2 in enumerate(idx):
+                A[i + 1, i2] = -Kb[c, c2]
+            B[i + 1] = S[:, c] @ res.linear.B
+            phi_hat[j + c] = S[6:8, c]
+        j += S.shape[1]
+    return A, B, phi_hat, res.x0[6:8].copy(), shapes
+
+
+def radial_separated(model: CraneModel, xs: np.ndarray, ls: np.ndarray) -> bool:
+    """Whether the radial double pendulum stays below ``RADIAL_SEPARATION`` times the
+    next radial mode's frequency at the corners of the trolley x rope range [m].
+
+    Where it does not, it veers with the jib's radial bending and the tower bending
+    over the scheduling grid: the mode set of the observer would change between
+    nodes and interpolated filters go unstable (up to 6 1/s growth on the full
+    linearisation, measured on 60 episodes); the LQR then leaves it out. It is
+    then near or above 8 rad/s, where the slow filter hardly responds anyway.
+    """
+    if model.op.payload_mass <= 0:
+        return False
+    for x in (xs[0], xs[-1]):
+        for l in (ls[0], ls[-1]):
+            res = modal_analysis(model, float(x), float(l), check=False)
+            ks = sorted((int(k) for k in res.modes(direction="radial")), key=lambda k: res.omega[k])
+            if len(ks) < 3 or res.omega[ks[1]] >= RADIAL_SEPARATION * res.omega[ks[2]]:
+                return False
+    return True
 
 
 def discretise(A: np.ndarray, B: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray]:
@@ -279,7 +341,10 @@ class LQRPolicy:
         R = np.diag(1.0 / self._a_max**2)
         return Q, R
 
-    def design(self, model: CraneModel, x_tr: float, l: float, T: float) -> dict:
+    def design(
+        self, model: CraneModel, x_tr: float, l: float, T: float,
+        reference: dict[str, np.ndarray] | None = None, radial: bool = True,
+    ) -> dict:  # fmt: skip
         """Discrete LQR and modal observer at one operating point (m modes).
 
         Returns
@@ -292,7 +357,9 @@ class LQRPolicy:
             (2,), ``Ad``, ``Bd`` and the closed-loop eigenvalues ``eig`` of the
             controlled part (drives and pendulum modes) under state feedback.
         """
-        A, B, phi_hat, phi0 = reduced_model(model, x_tr, l, self.observer_modes)
+        A, B, phi_hat, phi0, shapes = reduced_model(
+            model, x_tr, l, self.observer_modes, reference, radial
+        )
         m = len(phi_hat)
         Ad, Bd = discretise(A, B, T)
         L = l + model.op.sling_length if model.op.payload_mass > 0 else l
@@ -324,7 +391,7 @@ class LQRPolicy:
         S = sla.solve_discrete_are(Ao.T, C.T, W, V)
         Lk = S @ C.T @ np.linalg.inv(C @ S @ C.T + V)
         return {"K": K, "L": Lk, "Ao": Ao, "Bo": Bo, "C": C, "phi0": phi0,
-                "Ad": Ad, "Bd": Bd, "eig": eig}  # fmt: skip
+                "Ad": Ad, "Bd": Bd, "eig": eig, "shapes": shapes}  # fmt: skip
 
     def reset(self, context: EpisodeContext) -> None:
         """Design the reference and the gain schedule of the episode."""
@@ -342,7 +409,13 @@ class LQRPolicy:
         self.nodes_x = np.linspace(xs[0], xs[1], nx)
         self.nodes_l = np.geomspace(ls[0], ls[1], nl)
         keys = ("K", "L", "Ao", "Bo", "C", "phi0")
-        designs = [[self.design(model, x, l, T) for l in self.nodes_l] for x in self.nodes_x]
+        # every node's modal basis aligned with the first node's (reduced_model)
+        self.radial_observer = self.observer_modes and radial_separated(
+            model, self.nodes_x, self.nodes_l
+        )
+        first = self.design(model, self.nodes_x[0], self.nodes_l[0], T, None, self.radial_observer)
+        designs = [[self.design(model, x, l, T, first["shapes"], self.radial_observer)
+                    for l in self.nodes_l] for x in self.nodes_x]  # fmt: skip
         self.schedule = {k: np.array([[d[k] for d in row] for row in designs]) for k in keys}
         self.spectral_radius = np.array(
             [[np.max(np.abs(d["eig"])) for d in row] for row in designs]
@@ -357,6 +430,7 @@ class LQRPolicy:
         self.ref_vel = vel
         # predicted modal state [eta_s, deta_s, eta_r, deta_r, observer modes...]
         self.eta = np.zeros(self.schedule["Ao"].shape[-1])
+        self.observer_resets = 0  # restarts of a diverged observer in this episode
         self._post = None  # (posterior eta, Ao, Bo) of the last act(), for applied()
         self._k = 0
 
@@ -390,7 +464,15 @@ class LQRPolicy:
         d = self.scheduled(o[OBS_XTR], o[OBS_L])
         y = np.array([o[OBS_PHI[0]] - d["phi0"][0], o[OBS_PHID[0]],
                       o[OBS_PHI[1]] - d["phi0"][1], o[OBS_PHID[1]]])  # fmt: skip
-        eta = self.eta + d["L"] @ (y - d["C"] @ self.eta)  # measurement update
+        with np.errstate(invalid="ignore", over="ignore"):  # a divergence is handled below
+            eta = self.eta + d["L"] @ (y - d["C"] @ self.eta)  # measurement update
+        if not (np.all(np.isfinite(eta)) and np.max(np.abs(d["C"] @ eta)) < OBSERVER_BOUND):
+            # a diverged estimate (never seen in tests; see closed_loop) must not reach the
+            # crane: restart the filter from the measurement, count it and warn once
+            self.observer_resets += 1
+            if self.observer_resets == 1:
+                warnings.warn(f"{self.name}: modal observer diverged, restarted", stacklevel=2)
+            eta = d["L"] @ y
         z = np.empty(6 + len(eta))
         z[0:3] = o[list(OBS_ERR)] - self.ref_err[kk]
         z[0] = (z[0] + np.pi) % (2.0 * np.pi) - np.pi
