@@ -22,10 +22,9 @@ default:
 crane_env/CraneTransport-v0:
   n_timesteps: 400000
   # residual agent on the gain-scheduled LQR (agents/residual.py): the crane gets
-  # clip(a_LQR + 0.5 a_RL); a zero residual is the LQR itself. The authority fades
-  # to zero within 0.3 m of the target (the env's position tolerance): the LQR
-  # alone finishes the approach, so the agent cannot park the crane outside it
-  residual: {base: LQR, scale: 0.5, fade: [0.3, 0.6]}
+  # clip(a_LQR + 0.5 a_RL); a zero residual is the LQR itself. (`fade: [0.3, 0.6]`
+  # hands the last 0.3 m to the LQR alone; tried, not better on validation seeds)
+  residual: {base: LQR, scale: 0.5}
   policy_kwargs:
     net_arch: [128, 128]
     log_std_init: -2.0     # exploration std 0.14 x scale 0.5 = 7 % of full-scale action
