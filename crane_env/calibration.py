@@ -172,6 +172,22 @@ def _replace(m: FrequencyMeasurement, **kw) -> FrequencyMeasurement:
     return dataclasses.replace(m, **kw)
 
 
+def structural_matches(estimates, modal, direction: str, rel_tol: float = 0.25) -> list:
+    """Estimates of one direction that belong to structural modes of the model.
+
+    Every estimate is assigned to *all* the model's modes of ``direction``
+    (:func:`crane_env.estimators.match_modes`), and those assigned to a structural
+    kind are kept. Matching against the structural modes alone would let a
+    structural mode that the model misplaces take a pendulum mode's estimate (a
+    double pendulum next to the jib's radial mode, e.g. after a soft rope has
+    lowered the latter), and the calibration would then fit the pendulum.
+    """
+    from crane_env.estimators import match_modes
+
+    return [m for m in match_modes(estimates, modal, direction, rel_tol=rel_tol)
+            if m.kind in STRUCTURAL_KINDS]  # fmt: skip
+
+
 def campaign_measurements(
     campaign,
     params: CraneParameters | None = None,
@@ -182,12 +198,12 @@ def campaign_measurements(
     """Structural frequencies identified in every experiment of a campaign.
 
     :func:`crane_env.estimators.experiment_modes` per experiment and direction,
-    matched to the nominal model's structural modes
-    (:func:`crane_env.estimators.match_modes`, ``rel_tol``); the standard error
+    matched to the nominal model's structural modes (:func:`structural_matches`,
+    ``rel_tol``); the standard error
     of each estimate becomes the measurement's ``std``. Experiments without a
     long enough free-vibration window are skipped (a ``UserWarning`` names them).
     """
-    from crane_env.estimators import experiment_modes, match_modes, window_position
+    from crane_env.estimators import experiment_modes, window_position
     from crane_env.modal import modal_analysis
 
     params = campaign.load_parameters() if params is None else params
@@ -204,7 +220,7 @@ def campaign_measurements(
             except ValueError as e:
                 warnings.warn(f"calibration: experiment {exp.id!r} skipped: {e}", stacklevel=2)
                 break
-            for mt in match_modes(est, res, d, kinds=STRUCTURAL_KINDS, rel_tol=rel_tol):
+            for mt in structural_matches(est, res, d, rel_tol=rel_tol):
                 out.append(FrequencyMeasurement(
                     op.payload_mass, op.hook_mass, op.sling_length, l, x_tr, d,
                     mt.estimate.frequency, mt.estimate.frequency_std, mt.kind, exp.id,
@@ -246,6 +262,8 @@ def calibrate(
     default_rel_std: float = 0.01,
     sensitivity_tol: float = 1e-3,
     model_factory=None,
+    loss: str = "linear",
+    f_scale: float = 1.0,
 ) -> CalibrationResult:
     """Calibrate structural stiffness factors to measured frequencies (eq. 54).
 
@@ -276,6 +294,11 @@ def calibrate(
         ``(params, operating point) -> CraneModel`` (default :class:`CraneModel`),
         e.g. a model with extensions (:func:`crane_env.extensions.model_factory`)
         for a joint calibration; ``"frequency"`` method only.
+    loss, f_scale
+        Loss of ``scipy.optimize.least_squares`` on the weighted residuals (default
+        least squares; e.g. ``"soft_l1"`` with ``f_scale`` a few standard errors
+        limits what a single mistaken estimate can pull). The covariance then uses
+        the loss-weighted Jacobian (outliers down-weighted).
 
     Returns
     -------
@@ -401,6 +424,7 @@ def calibrate(
         sol = least_squares(
             residual, k[free], args=(free, k0), bounds=(lo, hi), method="trf",
             x_scale=1.0, diff_step=1e-5, xtol=1e-10, ftol=1e-12, gtol=1e-12, max_nfev=200,
+            loss=loss, f_scale=f_scale,
         )  # fmt: skip
         moved = np.max(np.abs(sol.x - k[free]))
         k[free] = sol.x
@@ -497,5 +521,6 @@ def synthetic_measurements(
 __all__ = [
     "FrequencyMeasurement", "CalibrationResult", "CalibrationError", "calibrate",
     "structural_measurements", "campaign_measurements", "synthetic_measurements",
+    "structural_matches",
     "STIFFNESS_NAMES", "DEFAULT_BOUNDS",
 ]  # fmt: skip

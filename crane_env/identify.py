@@ -125,6 +125,10 @@ SIGNIFICANCE = 0.999
 UNEXPLAINED_FACTOR = 1.5
 MIN_GAIN = 0.10  # smallest relative held-out gain of an accepted extension
 OUTLIER = 5.0  # a normalised residual counts at most this much in the held-out chi2
+_NOMINAL_TOKEN = -1  # cache token of the nominal parameters (Diagnosis.using)
+#: eq. (54) in the diagnosis: robust, like the extension fits (a mistaken estimate, e.g. a
+#: nonlinear combination frequency next to a structural mode, must not pull the stiffnesses)
+_CAL_LOSS = {"loss": "soft_l1", "f_scale": OUTLIER / 2}
 REPLAY_GROUPS: dict[str, tuple[str, ...]] = {
     "jib_gyro": ("jib_gyro_x", "jib_gyro_y", "jib_gyro_z"),
     "jib_acc": ("jib_acc_x", "jib_acc_y", "jib_acc_z"),
@@ -363,6 +367,7 @@ class Diagnosis:
         self._matched_cache: dict[tuple, dict] = {}
         self._scored_cache: dict[str, dict] = {}
         self._joint: dict[str, tuple] = {}  # extension -> (params, token, calibration) of its fit
+        self._cal_extras: dict | None = None  # calibration_extras(), once
         self.threads: int | None = 1
         self.ray_tasks: dict | None = None  # {"max_retries": n}: fan out as Ray tasks
 
@@ -448,29 +453,16 @@ class Diagnosis:
 
     def calibrate(self) -> None:
         """Eq. (54) on the calibration split's structural frequencies."""
-        from crane_env.calibration import (
-            CalibrationError,
-            FrequencyMeasurement,
-            calibrate,
-        )
-        from crane_env.estimators import STRUCTURAL_KINDS, match_modes, window_position
+        from crane_env.calibration import CalibrationError, calibrate
 
-        meas = []
-        for eid in self.split["calibration"]:
-            e = self.exps[eid].exp
-            res = self._modal(self.nominal, e)
-            op = _op_during(e)
-            x_tr, l = window_position(e)
-            for d, est in self._estimates[eid].items():
-                for mt in match_modes(est, res, d, kinds=STRUCTURAL_KINDS, rel_tol=0.25):
-                    est_f, est_s = mt.estimate.frequency, mt.estimate.frequency_std
-                    meas.append(FrequencyMeasurement(
-                        op.payload_mass, op.hook_mass, op.sling_length, l, x_tr, d,
-                        est_f, est_s, mt.kind, eid))  # fmt: skip
+        cal = self.split["calibration"]
+        meas = self.calibration_measurements(
+            {eid: self._modal(self.nominal, self.exps[eid].exp) for eid in cal}
+        )
         try:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
-                self.calibration = calibrate(self.nominal, meas)
+                self.calibration = calibrate(self.nominal, meas, **_CAL_LOSS)
             for w in caught:
                 self.notes.append(f"calibration: {w.message}")
             self.params = self.calibration.params
@@ -478,6 +470,40 @@ class Diagnosis:
             self.notes.append(f"calibration not possible ({exc}); nominal stiffnesses used")
             self.calibration = None
             self.params = self.nominal
+
+    def calibration_measurements(self, modes: dict) -> list:
+        """Structural frequencies of the calibration split for eq. (54).
+
+        ``modes``: experiment id -> modal result of the model the estimates are
+        matched to (:func:`crane_env.calibration.structural_matches`, 25 % gate). Each
+        standard error includes the model-error floor ``FREQ_FLOOR`` (as in the score: a
+        free decay's 1e-5 relative standard error would otherwise let one record outweigh
+        the rest) and the bias seen on the nominal model's own replay; estimates that
+        replay does not reproduce are left out (:meth:`calibration_extras`).
+        """
+        from crane_env.calibration import FrequencyMeasurement, structural_matches
+        from crane_env.estimators import window_position
+
+        if self._cal_extras is None:
+            self._cal_extras = self.calibration_extras()
+        meas = []
+        for eid, res in modes.items():
+            e = self.exps[eid].exp
+            op = _op_during(e)
+            x_tr, l = window_position(e)
+            for d, est in self._estimates[eid].items():
+                for mt in structural_matches(est, res, d, rel_tol=0.25):
+                    s = mt.estimate
+                    i = next(j for j, m in enumerate(est) if m is s)
+                    extra = self._cal_extras.get((eid, d, i), 0.0)
+                    if extra is None:
+                        continue
+                    std = math.sqrt(s.frequency_std**2 + (FREQ_FLOOR * s.frequency) ** 2
+                                    + extra**2)  # fmt: skip
+                    meas.append(FrequencyMeasurement(
+                        op.payload_mass, op.hook_mass, op.sling_length, l, x_tr, d,
+                        s.frequency, std, mt.kind, eid))  # fmt: skip
+        return meas
 
     def build_terms(self) -> None:
         """Modal terms of every experiment against the calibrated base model."""
@@ -515,15 +541,12 @@ class Diagnosis:
             self._bias_correct(ed, res)
         return ed.terms
 
-    def _bias_correct(self, ed: _Exp, res) -> None:
-        """Uncertainty of the linear modal prediction, seen on the base model's own replay.
+    def _apparent_modes(self, eid: str, res) -> dict[str, dict[int, object]]:
+        """Per direction, linear mode -> estimate from the model's own replay (current params).
 
-        The replayed base model (noise-free) goes through the same estimator and
-        window as the measurement; per linear mode the difference between the
-        apparent and the linear frequency / damping (amplitude-dependent
-        frequencies after large sway, forced components, estimator bias) is
-        added to that term's uncertainty. A mode the estimator cannot recover
-        from the model's own response is dropped from the score.
+        The replayed model (noise-free) goes through the same estimator and window as
+        the measurement; a direction the estimator finds nothing in is left out, and
+        an empty dict means no replay.
         """
         from crane_env.estimators import (
             DIRECTION_CHANNELS,
@@ -533,14 +556,15 @@ class Diagnosis:
             match_modes,
         )
 
-        e = ed.exp
-        rep = self.replay(e.id, {})
+        e = self.exps[eid].exp
+        rep = self.replay(eid, {})
         if rep is None or not rep.signals:
-            return
+            return {}
         cols = {c: e.column(c) for c in e.columns}
         cols.update({c: v for c, v in rep.signals.items() if c in cols})
         sim = e.with_data(cols)
         win = free_window(e)
+        out = {}
         for d in ("radial", "slewing"):
             chans = DIRECTION_CHANNELS[d]
             if e.has(SWAY_CHANNEL[d]):
@@ -549,15 +573,56 @@ class Diagnosis:
                 est = experiment_modes(sim, d, channels=chans, min_snr=self.min_snr, window=win)
             except ValueError:
                 continue
-            app = {m.mode: m.estimate for m in match_modes(est, res, d, rel_tol=DIAG_GATE)}
-            for t in ed.terms:
-                if t.direction != d:
-                    continue
-                if t.mode in app:
-                    t.f_extra = abs(app[t.mode].frequency - t.f_model)
-                    t.z_extra = abs(app[t.mode].damping)
-                else:
-                    t.scored = False
+            out[d] = {m.mode: m.estimate for m in match_modes(est, res, d, rel_tol=DIAG_GATE)}
+        return out
+
+    def _bias_correct(self, ed: _Exp, res) -> None:
+        """Uncertainty of the linear modal prediction, seen on the base model's own replay.
+
+        Per linear mode the difference between the apparent frequency / damping of
+        the model's own replay (:meth:`_apparent_modes`) and the linear one
+        (amplitude-dependent frequencies after large sway, forced components,
+        estimator bias) is added to that term's uncertainty. A mode the estimator
+        cannot recover from the model's own response is dropped from the score.
+        """
+        app_d = self._apparent_modes(ed.exp.id, res)
+        for t in ed.terms:
+            if t.direction not in app_d:
+                continue
+            app = app_d[t.direction]
+            if t.mode in app:
+                t.f_extra = abs(app[t.mode].frequency - t.f_model)
+                t.z_extra = abs(app[t.mode].damping)
+            else:
+                t.scored = False
+
+    def calibration_extras(self) -> dict[tuple[str, str, int], float | None]:
+        """``(id, direction, estimate index) -> extra frequency uncertainty [Hz]`` for eq. (54).
+
+        The bias correction of :meth:`_bias_correct`, on the nominal model, for the
+        calibration split: the calibration must not fit an estimate that even the model's
+        own replay does not reproduce (after an emergency stop with a light payload the
+        jib's radial frequency can appear 10 % off its linear value). ``None``: the mode
+        is not recovered from the replay (left out of the calibration).
+        """
+        from crane_env.estimators import match_modes
+
+        out: dict[tuple[str, str, int], float | None] = {}
+        ids = [i for i in self.split["calibration"] if self.exps[i].replayable]
+        with self.using(self.nominal, _NOMINAL_TOKEN):
+            self.prefetch_replays([(eid, {}) for eid in ids])
+            for eid in ids:
+                res = self._modal(self.nominal, self.exps[eid].exp)
+                app_d = self._apparent_modes(eid, res)
+                for d, est in self._estimates[eid].items():
+                    if d not in app_d:
+                        continue
+                    for mt in match_modes(est, res, d, rel_tol=DIAG_GATE):
+                        i = next(j for j, m in enumerate(est) if m is mt.estimate)
+                        a = app_d[d].get(mt.mode)
+                        out[(eid, d, i)] = (None if a is None
+                                            else abs(a.frequency - mt.model_frequency))  # fmt: skip
+        return out
 
     # ---------------------------------------------------------------- replay
     def replay(self, eid: str, effects: dict) -> ReplayResult | None:
@@ -827,29 +892,41 @@ class Diagnosis:
 
         The base calibration (without them) absorbs part of what they do, e.g. a soft
         rope's shift of the jib's radial mode; returns ``(params, calibration)`` or None.
-        """
-        from crane_env.calibration import CalibrationError, FrequencyMeasurement, calibrate
-        from crane_env.estimators import STRUCTURAL_KINDS, match_modes, window_position
 
-        meas = []
-        for eid in self.split["calibration"]:
-            e = self.exps[eid].exp
-            res = self.modes_with(eid, dof)
-            op = _op_during(e)
-            x_tr, l = window_position(e)
-            for d, est in self._estimates[eid].items():
-                for mt in match_modes(est, res, d, kinds=STRUCTURAL_KINDS, rel_tol=0.25):
-                    s = mt.estimate
-                    meas.append(FrequencyMeasurement(
-                        op.payload_mass, op.hook_mass, op.sling_length, l, x_tr, d,
-                        s.frequency, s.frequency_std, mt.kind, eid))  # fmt: skip
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                cal = calibrate(self.nominal, meas,
-                                model_factory=lambda p, o: build_model(p, o, dof))  # fmt: skip
-        except CalibrationError:
-            return None
+        The estimates are matched to the modes of the model with ``dof`` at the
+        calibration's start (the nominal stiffnesses), not at the base calibration's:
+        that one has absorbed the effect already, so with the effect added it counts it
+        twice and can put e.g. the jib's radial mode below a double pendulum, whose
+        estimate it would then take. After the fit they are re-matched at the result and
+        the fit repeated until the matched set settles (at most three times).
+        """
+        from crane_env.calibration import CalibrationError, calibrate
+        from crane_env.estimators import window_position
+        from crane_env.modal import modal_analysis
+
+        def modes(params):
+            out = {}
+            for eid in self.split["calibration"]:
+                e = self.exps[eid].exp
+                x_tr, l = window_position(e)
+                out[eid] = modal_analysis(build_model(params, _op_during(e), dof), x_tr, l,
+                                          check=False)  # fmt: skip
+            return out
+
+        cal, x0, meas = None, None, self.calibration_measurements(modes(self.nominal))
+        for _ in range(3):
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    cal = calibrate(self.nominal, meas, x0=x0, **_CAL_LOSS,
+                                    model_factory=lambda p, o: build_model(p, o, dof))  # fmt: skip
+            except CalibrationError:
+                return None
+            new = self.calibration_measurements(modes(cal.params))
+            if [(m.source, m.frequency, m.kind) for m in new] == [
+                    (m.source, m.frequency, m.kind) for m in meas]:  # fmt: skip
+                break
+            meas, x0 = new, [cal.factors[n] for n in cal.factors]
         return cal.params, cal
 
     def fit_frequencies(self, name: str, fixed: dict) -> dict | None:
@@ -1706,6 +1783,45 @@ def identify_main(args: argparse.Namespace) -> int:
     return 0
 
 
+# ============================================================ acceptance
+def diagnosis_failures(report: dict, effects: dict, rel_tol: float = 0.2) -> list[str]:
+    """Why a diagnosis fails the acceptance test of issue 6 (empty list: it passes).
+
+    ``effects`` are the hidden ones (``{name: {parameter: true value}}``, e.g. from
+    :func:`crane_env.virtual.hidden_effect_campaign`). With none hidden the verdict
+    must be ``none``; otherwise ``explained``, naming exactly the hidden effects, each
+    given parameter within ``rel_tol`` of its true value and inside its own 95 %
+    interval, and each with a positive held-out gain.
+    """
+    found = {f["effect"]: f for f in report["findings"]}
+    if not effects:
+        return [] if report["verdict"] == "none" and not found else [
+            f"verdict {report['verdict']} naming {sorted(found)} (want none)"]  # fmt: skip
+    out = []
+    if report["verdict"] != "explained":
+        out.append(f"verdict {report['verdict']} (want explained)")
+    if set(found) != set(effects):
+        out.append(f"named {sorted(found)} (want {sorted(effects)})")
+    for name, vals in effects.items():
+        f = found.get(name)
+        if f is None:
+            continue
+        for p, true in vals.items():
+            est = f["parameters"][p]["value"]
+            lo, hi = f["parameters"][p]["ci95"]
+            if not abs(est - true) <= rel_tol * abs(true):
+                out.append(f"{name}: {p} = {est:.4g}, true {true:.4g} "
+                           f"({est / true:.2f} x)")  # fmt: skip
+            if not lo <= est <= hi:
+                out.append(f"{name}: {p} = {est:.4g} outside its interval [{lo:.4g}, {hi:.4g}]")
+        h = f["held_out"]
+        if not (h["relative_gain"] > 0 and h["after"] < h["before"]):
+            out.append(f"{name}: held-out gain {h['relative_gain']:.3g}")
+        if not f["evidence"]:
+            out.append(f"{name}: no evidence text")
+    return out
+
+
 # ============================================================== benchmark
 def bench_identify(n_experiments: int = 24, seed: int = 0) -> dict:
     """Seconds to write and to diagnose an ``n_experiments`` virtual campaign.
@@ -1733,6 +1849,7 @@ def bench_identify(n_experiments: int = 24, seed: int = 0) -> dict:
 __all__ = [
     "identify", "IdentifyResult", "IdentificationError", "Diagnosis", "ModalTerm",
     "ReplayResult", "markdown_report", "write_plots", "write_outputs", "add_identify_parser",
-    "identify_main", "bench_identify", "split_ids", "FREQ_FLOOR", "REPLAY_FLOOR", "MATCH_GATE",
+    "identify_main", "bench_identify", "split_ids", "diagnosis_failures", "FREQ_FLOOR",
+    "REPLAY_FLOOR", "MATCH_GATE",
     "SIGNIFICANCE", "CampaignError",
 ]  # fmt: skip

@@ -613,6 +613,54 @@ def make_campaign(
 
 
 # =================================================================== CLI
+#: Magnitude range of each hidden effect's main parameter in :func:`hidden_effect_campaign`
+#: (drawn uniformly from the seed). Each is meant to be detectable by ``crane-env identify``
+#: on such a campaign. The rope is soft (EA per fall of a fibre rope; a 12 mm steel rope has
+#: ~5e6 N): a stiffer rope moves the jib's radial mode by < 1 % and puts its bounce mode
+#: above what the records resolve (README, "Model extensions").
+HIDDEN_RANGES: dict[str, tuple[float, float]] = {
+    "structural_damping": (0.01, 0.03), "pendulum_damping": (0.015, 0.04),
+    "drive_lag": (0.2, 0.6), "rope_elasticity": (0.6e6, 1.5e6),
+    "slewing_compliance": (2e7, 6e7), "jib_radial_bending": (0.3, 0.7),
+}  # fmt: skip
+
+
+def hidden_effect_campaign(
+    out_dir: str | Path, seed: int, names: Sequence[str] = (), **kw
+) -> tuple[VirtualCampaign, dict[str, dict[str, float]]]:
+    """Small virtual campaign with extensions ``names`` hidden (identify's acceptance test).
+
+    From ``seed``: each effect's main parameter uniformly in :data:`HIDDEN_RANGES`
+    (others at their defaults), then an operating grid of 2 of the payloads
+    300 / 600 / 1000 kg, 3 of the trolley positions 15-35 m and 2 of the rope
+    lengths 8 / 10 / 12 m; 6 experiments of 20 s (emergency stop at 0.04 rad/s,
+    free decay, manoeuvre), default noise and bias. ``names = ()``: the base
+    model with no damping. ``kw`` goes to :func:`make_campaign`.
+
+    Returns the campaign and the hidden effects ``{name: {main parameter: value}}``.
+    """
+    from crane_env.extensions import get_extension
+    from crane_env.extensions import model_factory as effects_factory
+
+    rng = np.random.default_rng(seed)
+    effects: dict[str, dict[str, float]] = {}
+    for n in names:
+        lo, hi = HIDDEN_RANGES[n]
+        effects[n] = {get_extension(n).main_parameter: float(rng.uniform(lo, hi))}
+    grid = {
+        "payload": tuple(sorted(rng.choice([300.0, 600.0, 1000.0], 2, replace=False))),
+        "trolley": tuple(sorted(rng.choice([15.0, 20.0, 25.0, 30.0, 35.0], 3, replace=False))),
+        "rope": tuple(sorted(rng.choice([8.0, 10.0, 12.0], 2, replace=False))),
+    }
+    opts = {"n_experiments": 6, "duration": 20.0,
+            "excitations": ("emergency_stop", "free_decay", "maneuver"),
+            "slewing_speed": 0.04, **kw}  # fmt: skip
+    vc = make_campaign(out_dir, seed=seed, grid=grid,
+                       model_factory=effects_factory(effects) if effects else None,
+                       **opts)  # fmt: skip
+    return vc, effects
+
+
 def _parse_damping(text: str | None):
     """``"0.02"`` or ``"structural=0.02,pendulum=0.005"`` -> float or dict."""
     if text is None:
@@ -738,6 +786,6 @@ __all__ = [
     "VirtualCampaign", "make_campaign", "true_modes", "damping_ratios", "apply_damping",
     "operating_grid", "simulate_experiment", "record_columns", "relative_equilibrium",
     "default_factory", "drop_rows", "add_campaign_parser", "campaign_main", "DEFAULT_GRID",
-    "parse_effects",
+    "parse_effects", "hidden_effect_campaign", "HIDDEN_RANGES",
     "DEFAULT_NOISE", "DEFAULT_BIAS", "ModelFactory",
 ]  # fmt: skip

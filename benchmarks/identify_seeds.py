@@ -1,0 +1,171 @@
+"""Seed survey of ``crane-env identify`` on campaigns with hidden model extensions.
+
+For every case (an extension hidden alone, ``none`` for no hidden effect, or several
+joined by ``+``) and every seed, :func:`crane_env.virtual.hidden_effect_campaign`
+draws the effect's magnitude and the operating grid from the seed, the campaign is
+diagnosed from its files alone (:func:`crane_env.identify.identify`), and the result
+is checked against the acceptance test of issue 6
+(:func:`crane_env.identify.diagnosis_failures`: the hidden effects named, the main
+parameter within 20 %, a positive held-out gain; ``none`` for no hidden effect).
+
+Run (serially, one diagnosis at a time; 10-40 s each on the 2-core machine)::
+
+    python benchmarks/identify_seeds.py --seeds 1-10 --out benchmarks/identify_seeds
+    python benchmarks/identify_seeds.py --cases slewing_compliance,none --seeds 3,7
+
+Writes ``OUT.json`` (one row per case and seed) and ``OUT.md`` (success per case,
+then every row), both atomically after every diagnosis; ``--resume`` keeps the rows
+already in ``OUT.json`` and runs only the missing ones.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from crane_env._io import atomic_write_text
+from crane_env.extensions import available_extensions, get_extension
+from crane_env.identify import diagnosis_failures, identify
+from crane_env.virtual import hidden_effect_campaign
+
+TWO = "structural_damping+pendulum_damping"
+DEFAULT_CASES = [*available_extensions(), "none", TWO]
+
+
+def case_names(case: str) -> tuple[str, ...]:
+    """``"none"`` -> (), ``"a+b"`` -> ("a", "b")."""
+    return () if case == "none" else tuple(case.split("+"))
+
+
+def run_case(case: str, seed: int) -> dict:
+    """Build the campaign of ``case`` and ``seed``, diagnose it, check it (one table row)."""
+    names = case_names(case)
+    with tempfile.TemporaryDirectory(prefix="idseed-") as tmp:
+        t0 = time.perf_counter()
+        vc, effects = hidden_effect_campaign(Path(tmp) / "c", seed, names)
+        t1 = time.perf_counter()
+        res = identify(vc.path)
+        t2 = time.perf_counter()
+    rep = res.report
+    found = {f["effect"]: f for f in rep["findings"]}
+    cands = rep["base"]["candidates"]
+    per = {}
+    for n, vals in effects.items():
+        p = get_extension(n).main_parameter
+        true = vals[p]
+        d = {"parameter": p, "true": true}
+        if n in found:
+            est = found[n]["parameters"][p]["value"]
+            d.update(estimate=est, ratio=est / true, gain=found[n]["held_out"]["relative_gain"])
+        # the hidden effect's first candidate fit (on top of the base or of what was found)
+        c = [c for c in cands if c["effect"] == n and c.get("applicable")]
+        if c:
+            c0 = c[-1]
+            d["candidate"] = {
+                "on_top_of": c0["on_top_of"], "value": c0["values"][p],
+                "delta_bic": c0["delta_bic"],
+                "gain": None if c0["held_out"] is None else c0["held_out"]["relative_gain"],
+                "significant": c0["significant"], "reason": c0.get("reason"),
+            }  # fmt: skip
+        per[n] = d
+    fails = diagnosis_failures(rep, effects)
+    ho = rep["base"]["held_out"]
+    return {
+        "case": case, "seed": seed, "ok": not fails, "failures": fails,
+        "verdict": rep["verdict"], "named": [f["effect"] for f in rep["findings"]],
+        "effects": per, "held_out_chi2": ho["chi2"], "chi2_limit": ho["chi2_limit"],
+        "final_chi2": ho["final_chi2"],
+        "grid": sorted({(e.modal_operating_point().payload_mass, float(e.column("x_tr")[0]))
+                        for e in vc.campaign.experiments}),
+        "campaign_seconds": t1 - t0, "identify_seconds": t2 - t1,
+    }  # fmt: skip
+
+
+def _fmt(v: float | None, spec: str = ".3g") -> str:
+    return "-" if v is None else format(v, spec)
+
+
+def markdown(rows: list[dict], cases: list[str]) -> str:
+    """Success per case, then one line per diagnosis."""
+    L = ["# identify seed survey", "",
+         "Acceptance (issue 6): hidden effects named, main parameter within 20 %, positive "
+         "held-out gain; `none` with no hidden effect. Made by `benchmarks/identify_seeds.py`.",
+         "", "| case | passed | failing seeds | mean identify time [s] |",
+         "|---|---|---|---|"]  # fmt: skip
+    for case in cases:
+        rs = sorted((r for r in rows if r["case"] == case), key=lambda r: r["seed"])
+        if not rs:
+            continue
+        bad = [str(r["seed"]) for r in rs if not r["ok"]]
+        t = sum(r["identify_seconds"] for r in rs) / len(rs)
+        L.append(f"| {case} | {sum(r['ok'] for r in rs)}/{len(rs)} | {', '.join(bad) or '-'} "
+                 f"| {t:.0f} |")  # fmt: skip
+    L += ["", "| case | seed | ok | verdict | named | estimate / true | held-out gain | "
+          "failures |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in sorted(rows, key=lambda r: (cases.index(r["case"]) if r["case"] in cases
+                                         else len(cases), r["seed"])):  # fmt: skip
+        ratios = ", ".join(f"{_fmt(d.get('ratio'), '.2f')}" for d in r["effects"].values())
+        gains = ", ".join(f"{_fmt(d.get('gain'), '.2f')}" for d in r["effects"].values())
+        L.append(f"| {r['case']} | {r['seed']} | {'yes' if r['ok'] else 'NO'} | "
+                 f"{r['verdict']} | {', '.join(r['named']) or '-'} | {ratios or '-'} | "
+                 f"{gains or '-'} | {'; '.join(r['failures']) or '-'} |")  # fmt: skip
+    return "\n".join(L) + "\n"
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"1-10"``, ``"1,4,7"`` or a mix."""
+    out: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        if "-" in part:
+            a, b = part.split("-")
+            out.extend(range(int(a), int(b) + 1))
+        elif part:
+            out.append(int(part))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cases", default=",".join(DEFAULT_CASES),
+                    help="comma-separated: extension names, 'none', or 'a+b' (default: "
+                    "every extension, none, " + TWO + ")")  # fmt: skip
+    ap.add_argument("--seeds", default="1-10", help="e.g. 1-10 or 1,3,5 (default 1-10)")
+    ap.add_argument("--out", default="identify_seeds", metavar="STEM",
+                    help="writes STEM.json and STEM.md (default ./identify_seeds)")
+    ap.add_argument("--resume", action="store_true", help="keep the rows already in STEM.json")
+    args = ap.parse_args(argv)
+    cases = [c.strip() for c in args.cases.split(",") if c.strip()]
+    for c in cases:
+        for n in case_names(c):
+            get_extension(n)
+    seeds = parse_seeds(args.seeds)
+    stem = Path(args.out)
+    jpath, mpath = stem.with_suffix(".json"), stem.with_suffix(".md")
+    rows: list[dict] = []
+    if args.resume and jpath.exists():
+        rows = json.loads(jpath.read_text())["rows"]
+    done = {(r["case"], r["seed"]) for r in rows}
+    all_cases = list(dict.fromkeys([*cases, *(r["case"] for r in rows)]))
+    for case in cases:
+        for seed in seeds:
+            if (case, seed) in done:
+                continue
+            r = run_case(case, seed)
+            rows.append(r)
+            print(f"{case:40s} seed {seed:3d}: {'ok ' if r['ok'] else 'FAIL'} {r['verdict']:11s}"
+                  f" {','.join(r['named']) or '-':30s} {r['identify_seconds']:5.1f} s  "
+                  f"{'; '.join(r['failures'])}", flush=True)  # fmt: skip
+            atomic_write_text(jpath, json.dumps({"rows": rows}, indent=1) + "\n")
+            atomic_write_text(mpath, markdown(rows, all_cases))
+    bad = [r for r in rows if r["case"] in cases and r["seed"] in seeds and not r["ok"]]
+    print(f"{len(bad)} failing of {sum(r['case'] in cases and r['seed'] in seeds for r in rows)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
