@@ -125,6 +125,12 @@ SIGNIFICANCE = 0.999
 UNEXPLAINED_FACTOR = 1.5
 MIN_GAIN = 0.10  # smallest relative held-out gain of an accepted extension
 OUTLIER = 5.0  # a normalised residual counts at most this much in the held-out chi2
+#: joint calibration <-> frequency-extension refit passes, at most. One: on the seed survey
+#: (benchmarks/identify_seeds.py, calibration weights then with a 0.3 % floor) further passes
+#: walked along the c_slew / c_tz valley away from the truth (slewing_compliance seed 41:
+#: c_slew 1.25 x after one pass, 2 x after ten).
+MAX_ALTERNATIONS = 1
+ALTERNATION_TOL = 0.01  # ... or until the extension's parameters move less than this (log) [-]
 _NOMINAL_TOKEN = -1  # cache token of the nominal parameters (Diagnosis.using)
 #: eq. (54) in the diagnosis: robust, like the extension fits (a mistaken estimate, e.g. a
 #: nonlinear combination frequency next to a structural mode, must not pull the stiffnesses)
@@ -476,10 +482,11 @@ class Diagnosis:
 
         ``modes``: experiment id -> modal result of the model the estimates are
         matched to (:func:`crane_env.calibration.structural_matches`, 25 % gate). Each
-        standard error includes the model-error floor ``FREQ_FLOOR`` (as in the score: a
-        free decay's 1e-5 relative standard error would otherwise let one record outweigh
-        the rest) and the bias seen on the nominal model's own replay; estimates that
-        replay does not reproduce are left out (:meth:`calibration_extras`).
+        standard error includes the bias seen on the nominal model's own response;
+        estimates that response does not reproduce are left out
+        (:meth:`calibration_extras`). No model-error floor: weighting every mode alike
+        (0.3 %) let the slewing-gear and torsion stiffnesses trade off in the joint
+        calibration (seed survey, ``benchmarks/identify_seeds.py``).
         """
         from crane_env.calibration import FrequencyMeasurement, structural_matches
         from crane_env.estimators import window_position
@@ -498,11 +505,10 @@ class Diagnosis:
                     extra = self._cal_extras.get((eid, d, i), 0.0)
                     if extra is None:
                         continue
-                    std = math.sqrt(s.frequency_std**2 + (FREQ_FLOOR * s.frequency) ** 2
-                                    + extra**2)  # fmt: skip
                     meas.append(FrequencyMeasurement(
                         op.payload_mass, op.hook_mass, op.sling_length, l, x_tr, d,
-                        s.frequency, std, mt.kind, eid))  # fmt: skip
+                        s.frequency, math.hypot(s.frequency_std, extra), mt.kind,
+                        eid))  # fmt: skip
         return meas
 
     def build_terms(self) -> None:
@@ -537,16 +543,17 @@ class Diagnosis:
                     e.modal_operating_point().payload_mass, xw, lw,
                     abs(mt.relative_error) <= MATCH_GATE, mt.mode,
                 ))  # fmt: skip
-        if ed.replayable:
-            self._bias_correct(ed, res)
+        self._bias_correct(ed, res)
         return ed.terms
 
     def _apparent_modes(self, eid: str, res) -> dict[str, dict[int, object]]:
-        """Per direction, linear mode -> estimate from the model's own replay (current params).
+        """Per direction, linear mode -> estimate from the model's own response (current params).
 
-        The replayed model (noise-free) goes through the same estimator and window as
-        the measurement; a direction the estimator finds nothing in is left out, and
-        an empty dict means no replay.
+        The model's response (noise-free) goes through the same estimator and window as
+        the measurement: the replay, or for a record that is not replayed (free decay,
+        initial disturbance unknown) the linear model's free response with the record's
+        modal amplitudes (:meth:`_modal_response`). A direction the estimator finds
+        nothing in is left out; an empty dict means no response.
         """
         from crane_env.estimators import (
             DIRECTION_CHANNELS,
@@ -557,13 +564,17 @@ class Diagnosis:
         )
 
         e = self.exps[eid].exp
-        rep = self.replay(eid, {})
-        if rep is None or not rep.signals:
-            return {}
-        cols = {c: e.column(c) for c in e.columns}
-        cols.update({c: v for c, v in rep.signals.items() if c in cols})
-        sim = e.with_data(cols)
         win = free_window(e)
+        if self.exps[eid].replayable:
+            rep = self.replay(eid, {})
+            if rep is None or not rep.signals:
+                return {}
+            signals = rep.signals
+        else:
+            signals = self._modal_response(eid, res, win)
+        cols = {c: e.column(c) for c in e.columns}
+        cols.update({c: v for c, v in signals.items() if c in cols})
+        sim = e.with_data(cols)
         out = {}
         for d in ("radial", "slewing"):
             chans = DIRECTION_CHANNELS[d]
@@ -574,6 +585,34 @@ class Diagnosis:
             except ValueError:
                 continue
             out[d] = {m.mode: m.estimate for m in match_modes(est, res, d, rel_tol=DIAG_GATE)}
+        return out
+
+    def _modal_response(self, eid: str, res, win: slice) -> dict[str, np.ndarray]:
+        """Free response of the linear model ``res`` with the amplitudes of record ``eid``.
+
+        Every IMU and rope-angle channel of the window is fitted (linear least squares)
+        by a constant plus a cosine and a sine at each of the model's natural
+        frequencies (undamped, as the base model); the fitted sum is the model's own
+        free decay with the record's modal amplitudes and phases. Estimating it shows
+        what the estimator makes of the model's modes over this window (two close modes,
+        e.g. the tower's torsion next to a double pendulum, bias each other's frequency
+        and damping estimates).
+        """
+        e = self.exps[eid].exp
+        t = e.t[win] - e.t[win][0]
+        w = 2.0 * np.pi * np.asarray(res.frequency_hz, dtype=float)
+        B = np.column_stack([np.ones_like(t), np.cos(np.outer(t, w)), np.sin(np.outer(t, w))])
+        out = {}
+        for g, chans in REPLAY_GROUPS.items():
+            if g == "drives":
+                continue
+            for c in chans:
+                if e.has(c):
+                    y = e.column(c)
+                    coef, *_ = np.linalg.lstsq(B, y[win], rcond=None)
+                    sim = y.copy()
+                    sim[win] = B @ coef
+                    out[c] = sim
         return out
 
     def _bias_correct(self, ed: _Exp, res) -> None:
@@ -608,7 +647,7 @@ class Diagnosis:
         from crane_env.estimators import match_modes
 
         out: dict[tuple[str, str, int], float | None] = {}
-        ids = [i for i in self.split["calibration"] if self.exps[i].replayable]
+        ids = self.split["calibration"]
         with self.using(self.nominal, _NOMINAL_TOKEN):
             self.prefetch_replays([(eid, {}) for eid in ids])
             for eid in ids:
@@ -948,18 +987,34 @@ class Diagnosis:
             f = self._fit_frequencies(name, fixed, start=st)
             if f is None:
                 continue
-            joint = self.joint_calibration(_dof_effects({**fixed, name: f["values"]}))
+            # alternate: stiffnesses re-calibrated with the extension, extension refitted with
+            # them, until the extension's parameters settle (an effect that trades off with a
+            # stiffness, e.g. c_slew with the tower's torsion c_tz, moves along the valley)
+            joint, g, vals = None, None, f["values"]
+            for _ in range(MAX_ALTERNATIONS):
+                j = self.joint_calibration(_dof_effects({**fixed, name: vals}))
+                if j is None:
+                    break
+                token = self._n_tokens
+                self._n_tokens += 1
+                with self.using(j[0], token):
+                    g_new = self._fit_frequencies(name, fixed, start=vals)
+                if g_new is None:
+                    break
+                joint, g = (j[0], j[1], token), g_new
+                moved = max(abs(math.log(g_new["values"][p.name] / vals[p.name]))
+                            for p in get_extension(name).fitted)  # fmt: skip
+                vals = g_new["values"]
+                if moved < ALTERNATION_TOL:
+                    break
             if joint is None:
                 if f["calibration_chi2"]["after"] - f["calibration_chi2"]["before"] < best_gain:
                     best, best_joint = f, None
                     best_gain = f["calibration_chi2"]["after"] - f["calibration_chi2"]["before"]
                 continue
-            token = self._n_tokens
-            self._n_tokens += 1
-            with self.using(joint[0], token):
-                g = self._fit_frequencies(name, fixed, start=f["values"])
             if g is None:
                 continue
+            token = joint[2]
             # chi2 before: base with the base calibration; after: joint calibration + extension
             cal = self.split["calibration"]
             eff = {**fixed, name: g["values"]}

@@ -21,52 +21,24 @@ from crane_env.extensions import (
     model_factory,
     projected_damping_ratios,
 )
-from crane_env.identify import IdentificationError, add_identify_parser, identify
+from crane_env.identify import (
+    IdentificationError,
+    add_identify_parser,
+    diagnosis_failures,
+    identify,
+)
 from crane_env.parameters import OperatingPoint
-from crane_env.virtual import make_campaign
-
-#: magnitude range of each hidden effect's main parameter (drawn from the seed). The rope
-#: is soft (EA per fall of a fibre rope; a 12 mm steel rope has ~5e6 N): a stiffer rope
-#: moves the jib's radial mode by < 1 % and puts its bounce mode above what the records
-#: resolve, so the diagnosis rightly finds nothing (README, "Model extensions").
-RANGES = {"structural_damping": (0.01, 0.03), "pendulum_damping": (0.015, 0.04),
-          "drive_lag": (0.2, 0.6), "rope_elasticity": (0.6e6, 1.5e6),
-          "slewing_compliance": (2e7, 6e7), "jib_radial_bending": (0.3, 0.7)}  # fmt: skip
+from crane_env.virtual import HIDDEN_RANGES, hidden_effect_campaign, make_campaign
 
 
 def hidden_campaign(path, seed: int, names: tuple[str, ...]):
-    """Small virtual campaign with ``names`` hidden; magnitudes and grid from ``seed``."""
-    rng = np.random.default_rng(seed)
-    effects = {}
-    for n in names:
-        lo, hi = RANGES[n]
-        effects[n] = {get_extension(n).main_parameter: float(rng.uniform(lo, hi))}
-    grid = {
-        "payload": tuple(sorted(rng.choice([300.0, 600.0, 1000.0], 2, replace=False))),
-        "trolley": tuple(sorted(rng.choice([15.0, 20.0, 25.0, 30.0, 35.0], 3, replace=False))),
-        "rope": tuple(sorted(rng.choice([8.0, 10.0, 12.0], 2, replace=False))),
-    }
-    vc = make_campaign(path, seed=seed, grid=grid, n_experiments=6, duration=20.0,
-                       excitations=("emergency_stop", "free_decay", "maneuver"),
-                       model_factory=model_factory(effects) if effects else None,
-                       slewing_speed=0.04)  # fmt: skip
-    return vc, effects
+    """The acceptance test's campaign (:func:`crane_env.virtual.hidden_effect_campaign`)."""
+    return hidden_effect_campaign(path, seed, names)
 
 
 def _check_found(report: dict, effects: dict) -> None:
-    found = {f["effect"]: f for f in report["findings"]}
-    assert report["verdict"] == "explained", report["base"]["held_out"]
-    assert set(found) == set(effects), [c for c in report["base"]["candidates"]]
-    for name, vals in effects.items():
-        f = found[name]
-        for p, true in vals.items():
-            est = f["parameters"][p]["value"]
-            assert est == pytest.approx(true, rel=0.2), (name, p, est, true)
-            lo, hi = f["parameters"][p]["ci95"]
-            assert lo <= est <= hi
-        assert f["held_out"]["relative_gain"] > 0
-        assert f["held_out"]["after"] < f["held_out"]["before"]
-        assert f["evidence"]
+    assert not diagnosis_failures(report, effects), (
+        diagnosis_failures(report, effects), report["base"]["candidates"])
 
 
 # ================================================================= registry
@@ -141,14 +113,36 @@ def test_extended_model_damping_and_lag(params):
 
 
 # =============================================================== diagnosis
-@pytest.mark.parametrize("name,seed", [("structural_damping", 11), ("pendulum_damping", 12),
-                                       ("drive_lag", 13), ("rope_elasticity", 42),
-                                       ("slewing_compliance", 41),
-                                       ("jib_radial_bending", 14)])  # fmt: skip
-def test_hidden_effect_is_named(tmp_path, name, seed):
-    vc, effects = hidden_campaign(tmp_path / "c", seed, (name,))
+#: Seeds of the default tests, fixed before looking at the outcome (the first of the seed
+#: survey's 1..10 for every case); test_identify_seed_survey (slow) runs all ten.
+DEFAULT_SEED = 1
+SURVEY_SEEDS = range(1, 11)
+TWO = ("structural_damping", "pendulum_damping")
+
+
+@pytest.mark.parametrize("name", list(HIDDEN_RANGES))
+def test_hidden_effect_is_named(tmp_path, name):
+    vc, effects = hidden_campaign(tmp_path / "c", DEFAULT_SEED, (name,))
     res = identify(vc.path)  # from the files alone
     _check_found(res.report, effects)
+
+
+@pytest.mark.slow
+def test_identify_seed_survey(tmp_path):
+    """The acceptance test over seeds 1..10 of every case (benchmarks/identify_seeds.py).
+
+    Every case must pass on every seed.
+    """
+    failures = []
+    for case in [*((n,) for n in HIDDEN_RANGES), (), TWO]:
+        for seed in SURVEY_SEEDS:
+            path = tmp_path / f"{'+'.join(case) or 'none'}_{seed}"
+            vc, effects = hidden_campaign(path, seed, case)
+            why = diagnosis_failures(identify(vc.path).report, effects)
+            if why:
+                failures.append((case, seed, why))
+            shutil.rmtree(path)
+    assert not failures, failures
 
 
 def test_campaign_cli_hides_an_effect(tmp_path):
@@ -172,12 +166,12 @@ def test_campaign_cli_hides_an_effect(tmp_path):
 
 
 def test_two_hidden_effects_are_both_named(tmp_path):
-    vc, effects = hidden_campaign(tmp_path / "c", 21, ("structural_damping", "pendulum_damping"))
+    vc, effects = hidden_campaign(tmp_path / "c", DEFAULT_SEED, TWO)
     _check_found(identify(vc.path).report, effects)
 
 
 def test_no_hidden_effect_gives_none_via_cli(tmp_path):
-    vc, _ = hidden_campaign(tmp_path / "c", 31, ())
+    vc, _ = hidden_campaign(tmp_path / "c", DEFAULT_SEED, ())
     ap = argparse.ArgumentParser()
     add_identify_parser(ap.add_subparsers(dest="command"))
     out = tmp_path / "out"

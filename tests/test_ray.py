@@ -191,13 +191,12 @@ def test_evaluate_on_ray_equals_serial(ray_local, tmp_path):
 
 @ray_group
 def test_identify_on_ray_equals_serial(ray_local, tmp_path, monkeypatch):
-    from test_identify import hidden_campaign
-
     from crane_env import cli
     from crane_env.identify import identify
+    from crane_env.virtual import hidden_effect_campaign
 
     camp = tmp_path / "campaign"
-    hidden_campaign(camp, 3, ("drive_lag",))
+    hidden_effect_campaign(camp, 3, ("drive_lag",))
     serial = identify(camp)
     assert [f["effect"] for f in serial.report["findings"]] == ["drive_lag"]
     stages = []
