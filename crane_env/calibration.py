@@ -287,8 +287,9 @@ def calibrate(
         measurement has one). Measurements without ``std`` get
         ``default_rel_std * f``.
     sensitivity_tol
-        Factors to which no residual is sensitive (relative Jacobian column
-        norm below this, e.g. no measured mode depends on them) are held at
+        Factors to which no measured frequency is sensitive (column norm of the
+        unweighted relative sensitivities ``d ln f / d k`` below this fraction
+        of the largest, e.g. no measured mode depends on them) are held at
         their start value with a ``UserWarning``.
     model_factory
         ``(params, operating point) -> CraneModel`` (default :class:`CraneModel`),
@@ -401,7 +402,10 @@ def calibrate(
 
     all_free = np.ones(len(names), dtype=bool)
     # Sensitivity check at the start: hold factors nothing depends on.
-    J0 = _jac(lambda k: residual(k, all_free, k0), k0)
+    # unweighted relative sensitivities d ln f / d k: with the weights, a factor that only a
+    # loosely measured mode depends on would look insensitive next to precise estimates of
+    # other modes (standard errors in one campaign span 1e-6 to 1e-2 Hz)
+    J0 = _jac(lambda k: residual(k, all_free, k0), k0) * (sig / f_meas)[:, None]
     col = np.linalg.norm(J0, axis=0)
     insensitive = col < sensitivity_tol * max(col.max(), 1e-300)
     fixed_names = tuple(n for n, b in zip(names, insensitive, strict=True) if b)

@@ -12,8 +12,10 @@ per-experiment work and the extension fits out as Ray tasks, same report):
 2. **Split.** Experiments sorted by id, alternately into a *calibration* and a
    *held-out* split (deterministic).
 3. **Base model.** Stiffness factors calibrated by eq. (54)
-   (:func:`crane_env.calibration.calibrate`) on the structural frequencies of
-   the calibration split; then, on every experiment, per mode and direction:
+   (:func:`crane_env.calibration.calibrate`, robust loss) on the structural
+   frequencies of the calibration split (estimates assigned to all the model's
+   modes, :func:`crane_env.calibration.structural_matches`, so a pendulum's
+   estimate is not fitted as a structural mode); then, on every experiment, per mode and direction:
    frequency error against payload, trolley position and rope length, damping
    error, and **time-domain replay** error (each experiment simulated from its
    known initial state with its own drive motion -- the ``*_cmd`` columns
@@ -45,7 +47,9 @@ universe over all grid points); from each of the lowest local minima, least
 squares in the log of the fitted parameters (robust loss, nearest-mode
 residuals), then the eq. (54) stiffness factors re-calibrated *with* the
 extension (the base calibration may have absorbed part of the effect, e.g. a
-soft rope's shift of the jib's radial mode) and the extension refitted; the
+soft rope's shift of the jib's radial mode; the estimates are matched to the
+extended model at the nominal stiffnesses, not at the base calibration's,
+which would count the effect twice) and the extension refitted; the
 start with the largest calibration gain wins, and its joint stiffnesses
 become the diagnosis' parameters if the extension is accepted. Held
 parameters (``fit=False``, data sheet) are not fitted.
@@ -76,7 +80,12 @@ Nonlinearity and estimator bias: every replayable experiment's base-model
 replay (noise-free) is analysed with the same estimator and window; per mode,
 the difference between what the estimator recovers and the linear model adds
 to that term's uncertainty, and modes it cannot recover are not scored (large
-sway after an emergency stop shifts frequencies by percents).
+sway after an emergency stop shifts frequencies by percents). A free decay (not
+replayed) gets the same from the linear model's free response with the
+record's modal amplitudes (a least-squares fit of the model's natural
+frequencies to the record): two close modes, e.g. the tower's torsion next to
+a double pendulum at a light payload, bias each other's estimates. The same
+correction, on the nominal model, weights the eq. (54) calibrations.
 
 Modal damping matrices are evaluated at the record's initial position of
 rest (as the simulator does) and projected onto the modes at the window
@@ -477,11 +486,11 @@ class Diagnosis:
             self.calibration = None
             self.params = self.nominal
 
-    def calibration_measurements(self, modes: dict) -> list:
+    def calibration_measurements(self, modes: dict, rel_tol: float = 0.25) -> list:
         """Structural frequencies of the calibration split for eq. (54).
 
         ``modes``: experiment id -> modal result of the model the estimates are
-        matched to (:func:`crane_env.calibration.structural_matches`, 25 % gate). Each
+        matched to (:func:`crane_env.calibration.structural_matches`, gate ``rel_tol``). Each
         standard error includes the bias seen on the nominal model's own response;
         estimates that response does not reproduce are left out
         (:meth:`calibration_extras`). No model-error floor: weighting every mode alike
@@ -499,7 +508,7 @@ class Diagnosis:
             op = _op_during(e)
             x_tr, l = window_position(e)
             for d, est in self._estimates[eid].items():
-                for mt in structural_matches(est, res, d, rel_tol=0.25):
+                for mt in structural_matches(est, res, d, rel_tol=rel_tol):
                     s = mt.estimate
                     i = next(j for j, m in enumerate(est) if m is s)
                     extra = self._cal_extras.get((eid, d, i), 0.0)
@@ -936,7 +945,9 @@ class Diagnosis:
         calibration's start (the nominal stiffnesses), not at the base calibration's:
         that one has absorbed the effect already, so with the effect added it counts it
         twice and can put e.g. the jib's radial mode below a double pendulum, whose
-        estimate it would then take. After the fit they are re-matched at the result and
+        estimate it would then take. After the fit they are re-matched at the result
+        (gate ``DIAG_GATE``: the fitted model is close, and a wide gate lets the
+        assignment prefer two poor pairs to one good pair and an unmatched estimate) and
         the fit repeated until the matched set settles (at most three times).
         """
         from crane_env.calibration import CalibrationError, calibrate
@@ -961,7 +972,7 @@ class Diagnosis:
                                     model_factory=lambda p, o: build_model(p, o, dof))  # fmt: skip
             except CalibrationError:
                 return None
-            new = self.calibration_measurements(modes(cal.params))
+            new = self.calibration_measurements(modes(cal.params), rel_tol=DIAG_GATE)
             if [(m.source, m.frequency, m.kind) for m in new] == [
                     (m.source, m.frequency, m.kind) for m in meas]:  # fmt: skip
                 break
@@ -1037,8 +1048,16 @@ class Diagnosis:
             best["_joint"] = best_joint  # popped by select(): not part of the report
         return best
 
-    def _grid_starts(self, name: str, fixed: dict, n_starts: int = 3) -> list[dict]:
-        """Local minima of a log-grid scan of the main parameter (lowest cost first)."""
+    def _grid_starts(self, name: str, fixed: dict, n_starts: int = 2) -> list[dict]:
+        """Local minima of log-grid scans of the main parameter (lowest cost first).
+
+        Two scans, ``n_starts`` minima from each: at the diagnosis' stiffnesses and at
+        the data sheet's (the joint calibration's start). The base calibration may have
+        absorbed part of the effect (a soft rope's lowering of the jib's radial mode
+        into c_jy), and the effect on top of it then moves the absorbing mode out of the
+        gate, so that the scan at the calibrated stiffnesses shows no minimum at the
+        true value (rope_elasticity, seed 9 of the survey).
+        """
         ext = get_extension(name)
         cal = self.split["calibration"]
         fitted = [p.name for p in ext.fitted]
@@ -1048,16 +1067,60 @@ class Diagnosis:
         grid = np.geomspace(max(lo, 1e-12), hi, 97)
         cands = [{**defaults, fitted[0]: float(g)} for g in grid]
         effs = [{**fixed, name: c} for c in cands]
-        keys = [(eid, k) for eid in cal for k in self.universe(eid, [fixed, *effs])]
-        if not keys:
-            return []
-        costs = np.array([float(np.sum(np.minimum(np.abs(
-            [self.freq_residual(eid, k, e) for eid, k in keys]), OUTLIER) ** 2))
-            for e in effs])  # fmt: skip
-        c = np.r_[np.inf, costs, np.inf]
-        minima = [i for i in range(len(costs)) if c[i + 1] < c[i] and c[i + 1] <= c[i + 2]]
-        minima.sort(key=lambda i: costs[i])
-        return [cands[i] for i in minima[:n_starts]] or [cands[int(np.argmin(costs))]]
+
+        def cost(e: dict, keys: list) -> float:
+            r = [self.freq_residual(eid, k, e) for eid, k in keys]
+            return float(np.sum(np.minimum(np.abs(r), OUTLIER) ** 2))
+
+        def minima() -> list[dict]:
+            keys = [(eid, k) for eid in cal for k in self.universe(eid, [fixed, *effs])]
+            if not keys:
+                return []
+            costs = np.array([cost(e, keys) for e in effs])
+            c = np.r_[np.inf, costs, np.inf]
+            out = [(costs[i], cands[i]) for i in range(len(costs))
+                   if c[i + 1] < c[i] and c[i + 1] <= c[i + 2]]  # fmt: skip
+            # a grid point lands within MATCH_GATE of a new mode but rarely within the
+            # OUTLIER * FREQ_FLOOR (1.5 %) where the match pays off, least of all of the new
+            # modes of several records at once: also every value that puts a mode of the
+            # extended model exactly on an estimate the base model does not explain
+            # (interpolated between the grid points that bracket it)
+            roots = []
+            for eid in cal:
+                for d, i in set(k for e2, k in keys if e2 == eid) - set(self._base_scored(eid)):
+                    fe = self._estimates[eid][d][i].frequency
+                    lf = [np.log(res.frequency_hz[[j for j in range(res.n_modes)
+                                                   if res.directions[j] == d]] / fe)
+                          for res in (self.modes_with(eid, e) for e in effs)]  # fmt: skip
+                    for j in range(len(grid) - 1):
+                        a, b = lf[j], lf[j + 1]
+                        if len(a) != len(b):
+                            continue
+                        for m in np.flatnonzero(a * b < 0):
+                            w = a[m] / (a[m] - b[m])
+                            roots.append(round(float((1 - w) * np.log10(grid[j])
+                                                     + w * np.log10(grid[j + 1])), 4))  # fmt: skip
+            for r in sorted(set(roots)):
+                cand = {**defaults, fitted[0]: float(np.clip(10.0**r, lo, hi))}
+                out.append((cost({**fixed, name: cand}, keys), cand))
+            out.sort(key=lambda t: t[0])
+            return [c for _, c in out] or [cands[int(np.argmin(costs))]]
+
+        def distinct(cs: list[dict], have: list[dict]) -> list[dict]:
+            """The first ``n_starts`` of ``cs`` more than 5 % from each other and ``have``."""
+            new: list[dict] = []
+            for c in cs:
+                if len(new) == n_starts:
+                    break
+                if all(abs(math.log(c[fitted[0]] / h[fitted[0]])) > 0.05 for h in have + new):
+                    new.append(c)
+            return new
+
+        starts = distinct(minima(), [])
+        if self.calibration is not None:
+            with self.using(self.nominal, _NOMINAL_TOKEN):
+                starts += distinct(minima(), starts)
+        return starts
 
     def _fit_frequencies(self, name: str, fixed: dict, start: dict) -> dict | None:
         """Fit frequency extension ``name`` on the calibration split (module docstring)."""
