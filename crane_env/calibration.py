@@ -127,6 +127,20 @@ def _nearest(res, m: FrequencyMeasurement, kinds: Sequence[str]) -> int:
     return idx[int(np.argmin(np.abs(np.log(f / m.frequency))))]
 
 
+def _continued(res, m: FrequencyMeasurement, kind: str) -> int:
+    """The mode of kind ``kind`` nearest to ``m``, else the nearest of its direction.
+
+    Kinds are assigned by energy share, so where two modes veer (the tower's torsion
+    next to a double pendulum at a light payload) a trial point of the fit can label
+    both alike; the measured mode is then continued by the nearest mode of its
+    direction instead of failing the calibration.
+    """
+    try:
+        return _nearest(res, m, (kind,))
+    except CalibrationError:
+        return _nearest(res, m, tuple(res.kinds))
+
+
 def structural_measurements(
     table, params: CraneParameters, rel_std: float | None = None
 ) -> tuple[list[FrequencyMeasurement], list[int]]:
@@ -381,7 +395,7 @@ def calibrate(
             res = _modal(p, meas[js[0]], factory)
             results.append((js, res))
             for j in js:
-                f[j] = res.frequency_hz[_nearest(res, meas[j], (kind_of[j],))]
+                f[j] = res.frequency_hz[_continued(res, meas[j], kind_of[j])]
         return f, results
 
     def residual(k: np.ndarray, free: np.ndarray, kfix: np.ndarray) -> np.ndarray:
