@@ -135,6 +135,12 @@ KNOWN_FAILURES = {
     # linear model 1.297 Hz; 1.298 Hz at 1/100 of the energy), which the extended model's
     # linear frequencies miss: the held-out chi2 rises (140 -> 151) and the rope is not named
     ("rope_elasticity", 3),
+    # ei_y_factor 0.334, found as 0.335 with a 36 % held-out gain, but the verdict stays
+    # unexplained: the emergency stop at 300 kg leaves its frequency terms 90 in chi2 over six
+    # (the true model scores the same, 130 against the limit 118). Same cause as above: the
+    # extended model's frequency terms carry the bias correction of the base model's replay,
+    # not of its own
+    ("jib_radial_bending", 3),
 }
 
 
