@@ -15,9 +15,10 @@ per-experiment work and the extension fits out as Ray tasks, same report):
    (:func:`crane_env.calibration.calibrate`, robust loss) on the structural
    frequencies of the calibration split (estimates assigned to all the model's
    modes, :func:`crane_env.calibration.structural_matches`, so a pendulum's
-   estimate is not fitted as a structural mode); then, on every experiment, per mode and direction:
-   frequency error against payload, trolley position and rope length, damping
-   error, and **time-domain replay** error (each experiment simulated from its
+   estimate is not fitted as a structural mode); then, on every experiment,
+   per mode and direction: frequency error against payload, trolley position
+   and rope length, damping error, and **time-domain replay** error (each
+   experiment simulated from its
    known initial state with its own drive motion -- the ``*_cmd`` columns
    where logged, else the accelerations of the drive encoders -- and compared
    with the measured IMU, rope-angle and drive signals: normalised RMS error
