@@ -12,10 +12,13 @@ per-experiment work and the extension fits out as Ray tasks, same report):
 2. **Split.** Experiments sorted by id, alternately into a *calibration* and a
    *held-out* split (deterministic).
 3. **Base model.** Stiffness factors calibrated by eq. (54)
-   (:func:`crane_env.calibration.calibrate`) on the structural frequencies of
-   the calibration split; then, on every experiment, per mode and direction:
-   frequency error against payload, trolley position and rope length, damping
-   error, and **time-domain replay** error (each experiment simulated from its
+   (:func:`crane_env.calibration.calibrate`, robust loss) on the structural
+   frequencies of the calibration split (estimates assigned to all the model's
+   modes, :func:`crane_env.calibration.structural_matches`, so a pendulum's
+   estimate is not fitted as a structural mode); then, on every experiment,
+   per mode and direction: frequency error against payload, trolley position
+   and rope length, damping error, and **time-domain replay** error (each
+   experiment simulated from its
    known initial state with its own drive motion -- the ``*_cmd`` columns
    where logged, else the accelerations of the drive encoders -- and compared
    with the measured IMU, rope-angle and drive signals: normalised RMS error
@@ -45,7 +48,9 @@ universe over all grid points); from each of the lowest local minima, least
 squares in the log of the fitted parameters (robust loss, nearest-mode
 residuals), then the eq. (54) stiffness factors re-calibrated *with* the
 extension (the base calibration may have absorbed part of the effect, e.g. a
-soft rope's shift of the jib's radial mode) and the extension refitted; the
+soft rope's shift of the jib's radial mode; the estimates are matched to the
+extended model at the nominal stiffnesses, not at the base calibration's,
+which would count the effect twice) and the extension refitted; the
 start with the largest calibration gain wins, and its joint stiffnesses
 become the diagnosis' parameters if the extension is accepted. Held
 parameters (``fit=False``, data sheet) are not fitted.
@@ -76,7 +81,12 @@ Nonlinearity and estimator bias: every replayable experiment's base-model
 replay (noise-free) is analysed with the same estimator and window; per mode,
 the difference between what the estimator recovers and the linear model adds
 to that term's uncertainty, and modes it cannot recover are not scored (large
-sway after an emergency stop shifts frequencies by percents).
+sway after an emergency stop shifts frequencies by percents). A free decay (not
+replayed) gets the same from the linear model's free response with the
+record's modal amplitudes (a least-squares fit of the model's natural
+frequencies to the record): two close modes, e.g. the tower's torsion next to
+a double pendulum at a light payload, bias each other's estimates. The same
+correction, on the nominal model, weights the eq. (54) calibrations.
 
 Modal damping matrices are evaluated at the record's initial position of
 rest (as the simulator does) and projected onto the modes at the window
@@ -125,6 +135,16 @@ SIGNIFICANCE = 0.999
 UNEXPLAINED_FACTOR = 1.5
 MIN_GAIN = 0.10  # smallest relative held-out gain of an accepted extension
 OUTLIER = 5.0  # a normalised residual counts at most this much in the held-out chi2
+#: joint calibration <-> frequency-extension refit passes, at most. One: on the seed survey
+#: (benchmarks/identify_seeds.py, calibration weights then with a 0.3 % floor) further passes
+#: walked along the c_slew / c_tz valley away from the truth (slewing_compliance seed 41:
+#: c_slew 1.25 x after one pass, 2 x after ten).
+MAX_ALTERNATIONS = 1
+ALTERNATION_TOL = 0.01  # ... or until the extension's parameters move less than this (log) [-]
+_NOMINAL_TOKEN = -1  # cache token of the nominal parameters (Diagnosis.using)
+#: eq. (54) in the diagnosis: robust, like the extension fits (a mistaken estimate, e.g. a
+#: nonlinear combination frequency next to a structural mode, must not pull the stiffnesses)
+_CAL_LOSS = {"loss": "soft_l1", "f_scale": OUTLIER / 2}
 REPLAY_GROUPS: dict[str, tuple[str, ...]] = {
     "jib_gyro": ("jib_gyro_x", "jib_gyro_y", "jib_gyro_z"),
     "jib_acc": ("jib_acc_x", "jib_acc_y", "jib_acc_z"),
@@ -363,6 +383,7 @@ class Diagnosis:
         self._matched_cache: dict[tuple, dict] = {}
         self._scored_cache: dict[str, dict] = {}
         self._joint: dict[str, tuple] = {}  # extension -> (params, token, calibration) of its fit
+        self._cal_extras: dict | None = None  # calibration_extras(), once
         self.threads: int | None = 1
         self.ray_tasks: dict | None = None  # {"max_retries": n}: fan out as Ray tasks
 
@@ -448,29 +469,16 @@ class Diagnosis:
 
     def calibrate(self) -> None:
         """Eq. (54) on the calibration split's structural frequencies."""
-        from crane_env.calibration import (
-            CalibrationError,
-            FrequencyMeasurement,
-            calibrate,
-        )
-        from crane_env.estimators import STRUCTURAL_KINDS, match_modes, window_position
+        from crane_env.calibration import CalibrationError, calibrate
 
-        meas = []
-        for eid in self.split["calibration"]:
-            e = self.exps[eid].exp
-            res = self._modal(self.nominal, e)
-            op = _op_during(e)
-            x_tr, l = window_position(e)
-            for d, est in self._estimates[eid].items():
-                for mt in match_modes(est, res, d, kinds=STRUCTURAL_KINDS, rel_tol=0.25):
-                    est_f, est_s = mt.estimate.frequency, mt.estimate.frequency_std
-                    meas.append(FrequencyMeasurement(
-                        op.payload_mass, op.hook_mass, op.sling_length, l, x_tr, d,
-                        est_f, est_s, mt.kind, eid))  # fmt: skip
+        cal = self.split["calibration"]
+        meas = self.calibration_measurements(
+            {eid: self._modal(self.nominal, self.exps[eid].exp) for eid in cal}
+        )
         try:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
-                self.calibration = calibrate(self.nominal, meas)
+                self.calibration = calibrate(self.nominal, meas, **_CAL_LOSS)
             for w in caught:
                 self.notes.append(f"calibration: {w.message}")
             self.params = self.calibration.params
@@ -478,6 +486,40 @@ class Diagnosis:
             self.notes.append(f"calibration not possible ({exc}); nominal stiffnesses used")
             self.calibration = None
             self.params = self.nominal
+
+    def calibration_measurements(self, modes: dict, rel_tol: float = 0.25) -> list:
+        """Structural frequencies of the calibration split for eq. (54).
+
+        ``modes``: experiment id -> modal result of the model the estimates are
+        matched to (:func:`crane_env.calibration.structural_matches`, gate ``rel_tol``). Each
+        standard error includes the bias seen on the nominal model's own response;
+        estimates that response does not reproduce are left out
+        (:meth:`calibration_extras`). No model-error floor: weighting every mode alike
+        (0.3 %) let the slewing-gear and torsion stiffnesses trade off in the joint
+        calibration (seed survey, ``benchmarks/identify_seeds.py``).
+        """
+        from crane_env.calibration import FrequencyMeasurement, structural_matches
+        from crane_env.estimators import window_position
+
+        if self._cal_extras is None:
+            self._cal_extras = self.calibration_extras()
+        meas = []
+        for eid, res in modes.items():
+            e = self.exps[eid].exp
+            op = _op_during(e)
+            x_tr, l = window_position(e)
+            for d, est in self._estimates[eid].items():
+                for mt in structural_matches(est, res, d, rel_tol=rel_tol):
+                    s = mt.estimate
+                    i = next(j for j, m in enumerate(est) if m is s)
+                    extra = self._cal_extras.get((eid, d, i), 0.0)
+                    if extra is None:
+                        continue
+                    meas.append(FrequencyMeasurement(
+                        op.payload_mass, op.hook_mass, op.sling_length, l, x_tr, d,
+                        s.frequency, math.hypot(s.frequency_std, extra), mt.kind,
+                        eid))  # fmt: skip
+        return meas
 
     def build_terms(self) -> None:
         """Modal terms of every experiment against the calibrated base model."""
@@ -511,19 +553,17 @@ class Diagnosis:
                     e.modal_operating_point().payload_mass, xw, lw,
                     abs(mt.relative_error) <= MATCH_GATE, mt.mode,
                 ))  # fmt: skip
-        if ed.replayable:
-            self._bias_correct(ed, res)
+        self._bias_correct(ed, res)
         return ed.terms
 
-    def _bias_correct(self, ed: _Exp, res) -> None:
-        """Uncertainty of the linear modal prediction, seen on the base model's own replay.
+    def _apparent_modes(self, eid: str, res) -> dict[str, dict[int, object]]:
+        """Per direction, linear mode -> estimate from the model's own response (current params).
 
-        The replayed base model (noise-free) goes through the same estimator and
-        window as the measurement; per linear mode the difference between the
-        apparent and the linear frequency / damping (amplitude-dependent
-        frequencies after large sway, forced components, estimator bias) is
-        added to that term's uncertainty. A mode the estimator cannot recover
-        from the model's own response is dropped from the score.
+        The model's response (noise-free) goes through the same estimator and window as
+        the measurement: the replay, or for a record that is not replayed (free decay,
+        initial disturbance unknown) the linear model's free response with the record's
+        modal amplitudes (:meth:`_modal_response`). A direction the estimator finds
+        nothing in is left out; an empty dict means no response.
         """
         from crane_env.estimators import (
             DIRECTION_CHANNELS,
@@ -533,14 +573,19 @@ class Diagnosis:
             match_modes,
         )
 
-        e = ed.exp
-        rep = self.replay(e.id, {})
-        if rep is None or not rep.signals:
-            return
-        cols = {c: e.column(c) for c in e.columns}
-        cols.update({c: v for c, v in rep.signals.items() if c in cols})
-        sim = e.with_data(cols)
+        e = self.exps[eid].exp
         win = free_window(e)
+        if self.exps[eid].replayable:
+            rep = self.replay(eid, {})
+            if rep is None or not rep.signals:
+                return {}
+            signals = rep.signals
+        else:
+            signals = self._modal_response(eid, res, win)
+        cols = {c: e.column(c) for c in e.columns}
+        cols.update({c: v for c, v in signals.items() if c in cols})
+        sim = e.with_data(cols)
+        out = {}
         for d in ("radial", "slewing"):
             chans = DIRECTION_CHANNELS[d]
             if e.has(SWAY_CHANNEL[d]):
@@ -549,15 +594,84 @@ class Diagnosis:
                 est = experiment_modes(sim, d, channels=chans, min_snr=self.min_snr, window=win)
             except ValueError:
                 continue
-            app = {m.mode: m.estimate for m in match_modes(est, res, d, rel_tol=DIAG_GATE)}
-            for t in ed.terms:
-                if t.direction != d:
-                    continue
-                if t.mode in app:
-                    t.f_extra = abs(app[t.mode].frequency - t.f_model)
-                    t.z_extra = abs(app[t.mode].damping)
-                else:
-                    t.scored = False
+            out[d] = {m.mode: m.estimate for m in match_modes(est, res, d, rel_tol=DIAG_GATE)}
+        return out
+
+    def _modal_response(self, eid: str, res, win: slice) -> dict[str, np.ndarray]:
+        """Free response of the linear model ``res`` with the amplitudes of record ``eid``.
+
+        Every IMU and rope-angle channel of the window is fitted (linear least squares)
+        by a constant plus a cosine and a sine at each of the model's natural
+        frequencies (undamped, as the base model); the fitted sum is the model's own
+        free decay with the record's modal amplitudes and phases. Estimating it shows
+        what the estimator makes of the model's modes over this window (two close modes,
+        e.g. the tower's torsion next to a double pendulum, bias each other's frequency
+        and damping estimates).
+        """
+        e = self.exps[eid].exp
+        t = e.t[win] - e.t[win][0]
+        w = 2.0 * np.pi * np.asarray(res.frequency_hz, dtype=float)
+        B = np.column_stack([np.ones_like(t), np.cos(np.outer(t, w)), np.sin(np.outer(t, w))])
+        out = {}
+        for g, chans in REPLAY_GROUPS.items():
+            if g == "drives":
+                continue
+            for c in chans:
+                if e.has(c):
+                    y = e.column(c)
+                    coef, *_ = np.linalg.lstsq(B, y[win], rcond=None)
+                    sim = y.copy()
+                    sim[win] = B @ coef
+                    out[c] = sim
+        return out
+
+    def _bias_correct(self, ed: _Exp, res) -> None:
+        """Uncertainty of the linear modal prediction, seen on the base model's own replay.
+
+        Per linear mode the difference between the apparent frequency / damping of
+        the model's own replay (:meth:`_apparent_modes`) and the linear one
+        (amplitude-dependent frequencies after large sway, forced components,
+        estimator bias) is added to that term's uncertainty. A mode the estimator
+        cannot recover from the model's own response is dropped from the score.
+        """
+        app_d = self._apparent_modes(ed.exp.id, res)
+        for t in ed.terms:
+            if t.direction not in app_d:
+                continue
+            app = app_d[t.direction]
+            if t.mode in app:
+                t.f_extra = abs(app[t.mode].frequency - t.f_model)
+                t.z_extra = abs(app[t.mode].damping)
+            else:
+                t.scored = False
+
+    def calibration_extras(self) -> dict[tuple[str, str, int], float | None]:
+        """``(id, direction, estimate index) -> extra frequency uncertainty [Hz]`` for eq. (54).
+
+        The bias correction of :meth:`_bias_correct`, on the nominal model, for the
+        calibration split: the calibration must not fit an estimate that even the model's
+        own replay does not reproduce (after an emergency stop with a light payload the
+        jib's radial frequency can appear 10 % off its linear value). ``None``: the mode
+        is not recovered from the replay (left out of the calibration).
+        """
+        from crane_env.estimators import match_modes
+
+        out: dict[tuple[str, str, int], float | None] = {}
+        ids = self.split["calibration"]
+        with self.using(self.nominal, _NOMINAL_TOKEN):
+            self.prefetch_replays([(eid, {}) for eid in ids])
+            for eid in ids:
+                res = self._modal(self.nominal, self.exps[eid].exp)
+                app_d = self._apparent_modes(eid, res)
+                for d, est in self._estimates[eid].items():
+                    if d not in app_d:
+                        continue
+                    for mt in match_modes(est, res, d, rel_tol=DIAG_GATE):
+                        i = next(j for j, m in enumerate(est) if m is mt.estimate)
+                        a = app_d[d].get(mt.mode)
+                        out[(eid, d, i)] = (None if a is None
+                                            else abs(a.frequency - mt.model_frequency))  # fmt: skip
+        return out
 
     # ---------------------------------------------------------------- replay
     def replay(self, eid: str, effects: dict) -> ReplayResult | None:
@@ -827,29 +941,43 @@ class Diagnosis:
 
         The base calibration (without them) absorbs part of what they do, e.g. a soft
         rope's shift of the jib's radial mode; returns ``(params, calibration)`` or None.
-        """
-        from crane_env.calibration import CalibrationError, FrequencyMeasurement, calibrate
-        from crane_env.estimators import STRUCTURAL_KINDS, match_modes, window_position
 
-        meas = []
-        for eid in self.split["calibration"]:
-            e = self.exps[eid].exp
-            res = self.modes_with(eid, dof)
-            op = _op_during(e)
-            x_tr, l = window_position(e)
-            for d, est in self._estimates[eid].items():
-                for mt in match_modes(est, res, d, kinds=STRUCTURAL_KINDS, rel_tol=0.25):
-                    s = mt.estimate
-                    meas.append(FrequencyMeasurement(
-                        op.payload_mass, op.hook_mass, op.sling_length, l, x_tr, d,
-                        s.frequency, s.frequency_std, mt.kind, eid))  # fmt: skip
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                cal = calibrate(self.nominal, meas,
-                                model_factory=lambda p, o: build_model(p, o, dof))  # fmt: skip
-        except CalibrationError:
-            return None
+        The estimates are matched to the modes of the model with ``dof`` at the
+        calibration's start (the nominal stiffnesses), not at the base calibration's:
+        that one has absorbed the effect already, so with the effect added it counts it
+        twice and can put e.g. the jib's radial mode below a double pendulum, whose
+        estimate it would then take. After the fit they are re-matched at the result
+        (gate ``DIAG_GATE``: the fitted model is close, and a wide gate lets the
+        assignment prefer two poor pairs to one good pair and an unmatched estimate) and
+        the fit repeated until the matched set settles (at most three times).
+        """
+        from crane_env.calibration import CalibrationError, calibrate
+        from crane_env.estimators import window_position
+        from crane_env.modal import modal_analysis
+
+        def modes(params):
+            out = {}
+            for eid in self.split["calibration"]:
+                e = self.exps[eid].exp
+                x_tr, l = window_position(e)
+                out[eid] = modal_analysis(build_model(params, _op_during(e), dof), x_tr, l,
+                                          check=False)  # fmt: skip
+            return out
+
+        cal, x0, meas = None, None, self.calibration_measurements(modes(self.nominal))
+        for _ in range(3):
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    cal = calibrate(self.nominal, meas, x0=x0, **_CAL_LOSS,
+                                    model_factory=lambda p, o: build_model(p, o, dof))  # fmt: skip
+            except CalibrationError:
+                return None
+            new = self.calibration_measurements(modes(cal.params), rel_tol=DIAG_GATE)
+            if [(m.source, m.frequency, m.kind) for m in new] == [
+                    (m.source, m.frequency, m.kind) for m in meas]:  # fmt: skip
+                break
+            meas, x0 = new, [cal.factors[n] for n in cal.factors]
         return cal.params, cal
 
     def fit_frequencies(self, name: str, fixed: dict) -> dict | None:
@@ -871,18 +999,34 @@ class Diagnosis:
             f = self._fit_frequencies(name, fixed, start=st)
             if f is None:
                 continue
-            joint = self.joint_calibration(_dof_effects({**fixed, name: f["values"]}))
+            # alternate: stiffnesses re-calibrated with the extension, extension refitted with
+            # them, until the extension's parameters settle (an effect that trades off with a
+            # stiffness, e.g. c_slew with the tower's torsion c_tz, moves along the valley)
+            joint, g, vals = None, None, f["values"]
+            for _ in range(MAX_ALTERNATIONS):
+                j = self.joint_calibration(_dof_effects({**fixed, name: vals}))
+                if j is None:
+                    break
+                token = self._n_tokens
+                self._n_tokens += 1
+                with self.using(j[0], token):
+                    g_new = self._fit_frequencies(name, fixed, start=vals)
+                if g_new is None:
+                    break
+                joint, g = (j[0], j[1], token), g_new
+                moved = max(abs(math.log(g_new["values"][p.name] / vals[p.name]))
+                            for p in get_extension(name).fitted)  # fmt: skip
+                vals = g_new["values"]
+                if moved < ALTERNATION_TOL:
+                    break
             if joint is None:
                 if f["calibration_chi2"]["after"] - f["calibration_chi2"]["before"] < best_gain:
                     best, best_joint = f, None
                     best_gain = f["calibration_chi2"]["after"] - f["calibration_chi2"]["before"]
                 continue
-            token = self._n_tokens
-            self._n_tokens += 1
-            with self.using(joint[0], token):
-                g = self._fit_frequencies(name, fixed, start=f["values"])
             if g is None:
                 continue
+            token = joint[2]
             # chi2 before: base with the base calibration; after: joint calibration + extension
             cal = self.split["calibration"]
             eff = {**fixed, name: g["values"]}
@@ -905,8 +1049,16 @@ class Diagnosis:
             best["_joint"] = best_joint  # popped by select(): not part of the report
         return best
 
-    def _grid_starts(self, name: str, fixed: dict, n_starts: int = 3) -> list[dict]:
-        """Local minima of a log-grid scan of the main parameter (lowest cost first)."""
+    def _grid_starts(self, name: str, fixed: dict, n_starts: int = 2) -> list[dict]:
+        """Local minima of log-grid scans of the main parameter (lowest cost first).
+
+        Two scans, ``n_starts`` minima from each: at the diagnosis' stiffnesses and at
+        the data sheet's (the joint calibration's start). The base calibration may have
+        absorbed part of the effect (a soft rope's lowering of the jib's radial mode
+        into c_jy), and the effect on top of it then moves the absorbing mode out of the
+        gate, so that the scan at the calibrated stiffnesses shows no minimum at the
+        true value (rope_elasticity, seed 9 of the survey).
+        """
         ext = get_extension(name)
         cal = self.split["calibration"]
         fitted = [p.name for p in ext.fitted]
@@ -916,16 +1068,60 @@ class Diagnosis:
         grid = np.geomspace(max(lo, 1e-12), hi, 97)
         cands = [{**defaults, fitted[0]: float(g)} for g in grid]
         effs = [{**fixed, name: c} for c in cands]
-        keys = [(eid, k) for eid in cal for k in self.universe(eid, [fixed, *effs])]
-        if not keys:
-            return []
-        costs = np.array([float(np.sum(np.minimum(np.abs(
-            [self.freq_residual(eid, k, e) for eid, k in keys]), OUTLIER) ** 2))
-            for e in effs])  # fmt: skip
-        c = np.r_[np.inf, costs, np.inf]
-        minima = [i for i in range(len(costs)) if c[i + 1] < c[i] and c[i + 1] <= c[i + 2]]
-        minima.sort(key=lambda i: costs[i])
-        return [cands[i] for i in minima[:n_starts]] or [cands[int(np.argmin(costs))]]
+
+        def cost(e: dict, keys: list) -> float:
+            r = [self.freq_residual(eid, k, e) for eid, k in keys]
+            return float(np.sum(np.minimum(np.abs(r), OUTLIER) ** 2))
+
+        def minima() -> list[dict]:
+            keys = [(eid, k) for eid in cal for k in self.universe(eid, [fixed, *effs])]
+            if not keys:
+                return []
+            costs = np.array([cost(e, keys) for e in effs])
+            c = np.r_[np.inf, costs, np.inf]
+            out = [(costs[i], cands[i]) for i in range(len(costs))
+                   if c[i + 1] < c[i] and c[i + 1] <= c[i + 2]]  # fmt: skip
+            # a grid point lands within MATCH_GATE of a new mode but rarely within the
+            # OUTLIER * FREQ_FLOOR (1.5 %) where the match pays off, least of all of the new
+            # modes of several records at once: also every value that puts a mode of the
+            # extended model exactly on an estimate the base model does not explain
+            # (interpolated between the grid points that bracket it)
+            roots = []
+            for eid in cal:
+                for d, i in set(k for e2, k in keys if e2 == eid) - set(self._base_scored(eid)):
+                    fe = self._estimates[eid][d][i].frequency
+                    lf = [np.log(res.frequency_hz[[j for j in range(res.n_modes)
+                                                   if res.directions[j] == d]] / fe)
+                          for res in (self.modes_with(eid, e) for e in effs)]  # fmt: skip
+                    for j in range(len(grid) - 1):
+                        a, b = lf[j], lf[j + 1]
+                        if len(a) != len(b):
+                            continue
+                        for m in np.flatnonzero(a * b < 0):
+                            w = a[m] / (a[m] - b[m])
+                            roots.append(round(float((1 - w) * np.log10(grid[j])
+                                                     + w * np.log10(grid[j + 1])), 4))  # fmt: skip
+            for r in sorted(set(roots)):
+                cand = {**defaults, fitted[0]: float(np.clip(10.0**r, lo, hi))}
+                out.append((cost({**fixed, name: cand}, keys), cand))
+            out.sort(key=lambda t: t[0])
+            return [c for _, c in out] or [cands[int(np.argmin(costs))]]
+
+        def distinct(cs: list[dict], have: list[dict]) -> list[dict]:
+            """The first ``n_starts`` of ``cs`` more than 5 % from each other and ``have``."""
+            new: list[dict] = []
+            for c in cs:
+                if len(new) == n_starts:
+                    break
+                if all(abs(math.log(c[fitted[0]] / h[fitted[0]])) > 0.05 for h in have + new):
+                    new.append(c)
+            return new
+
+        starts = distinct(minima(), [])
+        if self.calibration is not None:
+            with self.using(self.nominal, _NOMINAL_TOKEN):
+                starts += distinct(minima(), starts)
+        return starts
 
     def _fit_frequencies(self, name: str, fixed: dict, start: dict) -> dict | None:
         """Fit frequency extension ``name`` on the calibration split (module docstring)."""
@@ -1706,6 +1902,45 @@ def identify_main(args: argparse.Namespace) -> int:
     return 0
 
 
+# ============================================================ acceptance
+def diagnosis_failures(report: dict, effects: dict, rel_tol: float = 0.2) -> list[str]:
+    """Why a diagnosis fails the acceptance test of issue 6 (empty list: it passes).
+
+    ``effects`` are the hidden ones (``{name: {parameter: true value}}``, e.g. from
+    :func:`crane_env.virtual.hidden_effect_campaign`). With none hidden the verdict
+    must be ``none``; otherwise ``explained``, naming exactly the hidden effects, each
+    given parameter within ``rel_tol`` of its true value and inside its own 95 %
+    interval, and each with a positive held-out gain.
+    """
+    found = {f["effect"]: f for f in report["findings"]}
+    if not effects:
+        return [] if report["verdict"] == "none" and not found else [
+            f"verdict {report['verdict']} naming {sorted(found)} (want none)"]  # fmt: skip
+    out = []
+    if report["verdict"] != "explained":
+        out.append(f"verdict {report['verdict']} (want explained)")
+    if set(found) != set(effects):
+        out.append(f"named {sorted(found)} (want {sorted(effects)})")
+    for name, vals in effects.items():
+        f = found.get(name)
+        if f is None:
+            continue
+        for p, true in vals.items():
+            est = f["parameters"][p]["value"]
+            lo, hi = f["parameters"][p]["ci95"]
+            if not abs(est - true) <= rel_tol * abs(true):
+                out.append(f"{name}: {p} = {est:.4g}, true {true:.4g} "
+                           f"({est / true:.2f} x)")  # fmt: skip
+            if not lo <= est <= hi:
+                out.append(f"{name}: {p} = {est:.4g} outside its interval [{lo:.4g}, {hi:.4g}]")
+        h = f["held_out"]
+        if not (h["relative_gain"] > 0 and h["after"] < h["before"]):
+            out.append(f"{name}: held-out gain {h['relative_gain']:.3g}")
+        if not f["evidence"]:
+            out.append(f"{name}: no evidence text")
+    return out
+
+
 # ============================================================== benchmark
 def bench_identify(n_experiments: int = 24, seed: int = 0) -> dict:
     """Seconds to write and to diagnose an ``n_experiments`` virtual campaign.
@@ -1733,6 +1968,7 @@ def bench_identify(n_experiments: int = 24, seed: int = 0) -> dict:
 __all__ = [
     "identify", "IdentifyResult", "IdentificationError", "Diagnosis", "ModalTerm",
     "ReplayResult", "markdown_report", "write_plots", "write_outputs", "add_identify_parser",
-    "identify_main", "bench_identify", "split_ids", "FREQ_FLOOR", "REPLAY_FLOOR", "MATCH_GATE",
+    "identify_main", "bench_identify", "split_ids", "diagnosis_failures", "FREQ_FLOOR",
+    "REPLAY_FLOOR", "MATCH_GATE",
     "SIGNIFICANCE", "CampaignError",
 ]  # fmt: skip
