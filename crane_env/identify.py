@@ -159,6 +159,15 @@ _CMD = ("gamma_ddot_cmd", "x_tr_ddot_cmd", "l_ddot_cmd")
 _VEL = ("gamma_dot", "x_tr_dot", "l_dot")
 
 
+
+def _direction_channels(e, direction: str) -> tuple[str, ...]:
+    """IMU channels of ``direction`` plus the rope-sway channel when the record has it."""
+    from crane_env.estimators import DIRECTION_CHANNELS, SWAY_CHANNEL
+
+    chans = DIRECTION_CHANNELS[direction]
+    return (*chans, SWAY_CHANNEL[direction]) if e.has(SWAY_CHANNEL[direction]) else chans
+
+
 class IdentificationError(ValueError):
     """The campaign cannot be diagnosed (too few usable experiments or modes)."""
 
@@ -433,7 +442,7 @@ class Diagnosis:
 
     def _estimate_one(self, eid: str) -> dict:
         """Modal estimates, noise and replay floors of one experiment (no state changed)."""
-        from crane_env.estimators import DIRECTION_CHANNELS, SWAY_CHANNEL, experiment_modes
+        from crane_env.estimators import experiment_modes
 
         e = self.exps[eid].exp
         res: dict = {"has_cmd": all(e.has(c) for c in _CMD),
@@ -443,9 +452,7 @@ class Diagnosis:
             res["notes"].append("free_decay: not replayed (initial disturbance unknown)")
         out = {}
         for d in ("radial", "slewing"):
-            chans = DIRECTION_CHANNELS[d]
-            if e.has(SWAY_CHANNEL[d]):
-                chans = (*chans, SWAY_CHANNEL[d])
+            chans = _direction_channels(e, d)
             try:
                 out[d] = experiment_modes(e, d, channels=chans, min_snr=self.min_snr)
             except ValueError as exc:
@@ -566,8 +573,6 @@ class Diagnosis:
         nothing in is left out; an empty dict means no response.
         """
         from crane_env.estimators import (
-            DIRECTION_CHANNELS,
-            SWAY_CHANNEL,
             experiment_modes,
             free_window,
             match_modes,
@@ -587,9 +592,7 @@ class Diagnosis:
         sim = e.with_data(cols)
         out = {}
         for d in ("radial", "slewing"):
-            chans = DIRECTION_CHANNELS[d]
-            if e.has(SWAY_CHANNEL[d]):
-                chans = (*chans, SWAY_CHANNEL[d])
+            chans = _direction_channels(e, d)
             try:
                 est = experiment_modes(sim, d, channels=chans, min_snr=self.min_snr, window=win)
             except ValueError:

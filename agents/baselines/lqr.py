@@ -414,8 +414,10 @@ class LQRPolicy:
             model, self.nodes_x, self.nodes_l
         )
         first = self.design(model, self.nodes_x[0], self.nodes_l[0], T, None, self.radial_observer)
-        designs = [[self.design(model, x, l, T, first["shapes"], self.radial_observer)
-                    for l in self.nodes_l] for x in self.nodes_x]  # fmt: skip
+        designs = [[first if (i, j) == (0, 0) else
+                    self.design(model, x, l, T, first["shapes"], self.radial_observer)
+                    for j, l in enumerate(self.nodes_l)]
+                   for i, x in enumerate(self.nodes_x)]  # fmt: skip
         self.schedule = {k: np.array([[d[k] for d in row] for row in designs]) for k in keys}
         self.spectral_radius = np.array(
             [[np.max(np.abs(d["eig"])) for d in row] for row in designs]
