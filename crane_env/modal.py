@@ -892,6 +892,24 @@ def _cell(nodes: np.ndarray, v: float) -> tuple[int, float]:
     return i, t
 
 
+def _sway_jacobian(model: CraneModel, x0: np.ndarray, h: float = 1e-6) -> np.ndarray:
+    """(2, n_m) derivative of the payload's horizontal position relative to the trolley.
+
+    Central differences of :meth:`CraneModel.points` in the modal coordinates
+    about the state ``x0`` [m per m or rad]; the points are smooth
+    trigonometric functions, so the O(h^2) error is about 1e-12 relative.
+    """
+    qm = model.qm_index
+    J = np.empty((2, len(qm)))
+    for a, k in enumerate(qm):
+        xp, xn = x0.copy(), x0.copy()
+        xp[k] += h
+        xn[k] -= h
+        pp, pn = model.points(xp), model.points(xn)
+        J[:, a] = ((pp["payload"] - pp["trolley"]) - (pn["payload"] - pn["trolley"]))[:2] / (2 * h)
+    return J
+
+
 @numba.njit(cache=True)
 def _energies_kernel(x, xs, ls, Q0, PP, W2, out):
     """Mode energies 0.5 (eta_dot^2 + w^2 eta^2) by bilinear interpolation of the basis."""
@@ -928,7 +946,8 @@ def _energies_kernel(x, xs, ls, Q0, PP, W2, out):
 
 
 @numba.njit(cache=True)
-def _energies_batch_kernel(X, xs, ls, Q0, PP, W2, PEND, out_modes, out_groups):
+def _energies_batch_kernel(X, xs, ls, Q0, PP, W2, PEND, SW, out_modes, out_groups):
+    """Mode energies, then the groups [pendulum J, structural J, payload sway m] per row."""
     for k in range(X.shape[0]):
         _energies_kernel(X[k], xs, ls, Q0, PP, W2, out_modes[k])
         i, s = _cell(xs, X[k, 11])
@@ -937,13 +956,18 @@ def _energies_batch_kernel(X, xs, ls, Q0, PP, W2, PEND, out_modes, out_groups):
         jj = j + (1 if t > 0.5 else 0)
         ep = 0.0
         es = 0.0
+        s2 = 0.0
         for m in range(out_modes.shape[1]):
             if PEND[ii, jj, m]:
                 ep += out_modes[k, m]
+                c = (1 - s) * (1 - t) * SW[i, j, m] + s * (1 - t) * SW[i + 1, j, m]
+                c += (1 - s) * t * SW[i, j + 1, m] + s * t * SW[i + 1, j + 1, m]
+                s2 += c * out_modes[k, m]
             else:
                 es += out_modes[k, m]
         out_groups[k, 0] = ep
         out_groups[k, 1] = es
+        out_groups[k, 2] = np.sqrt(max(s2, 0.0))
 
 
 class ModalEnergy:
@@ -1012,6 +1036,7 @@ class ModalEnergy:
         PP = np.zeros((n_trolley, n_rope, n, n_m))
         W2 = np.zeros((n_trolley, n_rope, n))
         PEND = np.zeros((n_trolley, n_rope, n), dtype=np.bool_)
+        SW = np.zeros((n_trolley, n_rope, n))  # [m^2/J] squared payload sway per mode energy
         ref_phi = ref_M = None
         row_start = None
         q_guess = None
@@ -1042,14 +1067,18 @@ class ModalEnergy:
             PP[i, j] = (r.linear.M @ phi).T
             W2[i, j] = w2[perm]
             PEND[i, j] = [kinds[k] in PENDULUM_KINDS for k in perm]
+            # payload sway per mode energy: mode k at energy E swings the payload
+            # (relative to the trolley, horizontally) by |J_s phi_k| sqrt(2 E) / w_k [m]
+            d = _sway_jacobian(model, r.x0) @ phi  # (2, n) [m per unit modal coordinate]
+            SW[i, j] = np.where(PEND[i, j], 2.0 * (d**2).sum(axis=0) / W2[i, j], 0.0)
             PP[i, j][:, model.frozen] = 0.0
             ref_phi, ref_M = phi, r.linear.M
             if j == 0:
                 self._phi_first_col, self._M_first_col = phi, r.linear.M
-        self.Q0, self.PP, self.W2, self.PEND = Q0, PP, W2, PEND
+        self.Q0, self.PP, self.W2, self.PEND, self.SW = Q0, PP, W2, PEND, SW
         self._out = np.empty(n)
         self._X1 = np.empty((1, model.n_x))
-        self._g1 = np.empty((1, 2))
+        self._g1 = np.empty((1, 3))
         self._m1 = np.empty((1, n))
 
     def mode_energies(self, x: np.ndarray) -> np.ndarray:
@@ -1062,25 +1091,47 @@ class ModalEnergy:
 
     def energies(self, x: np.ndarray) -> tuple[float, float]:
         """(pendulum, structural) modal energy [J] at state ``x`` (26)."""
+        g = self.groups(x)
+        return g[0], g[1]
+
+    def groups(self, x: np.ndarray) -> tuple[float, float, float]:
+        """(pendulum energy [J], structural energy [J], payload sway amplitude [m]) at ``x``.
+
+        The sway amplitude is the root sum of squares over the pendulum modes
+        of the horizontal payload swing, relative to the trolley, that each
+        mode's energy stands for: ``s_k = |J_s phi_k| sqrt(2 E_k) / w_k`` with
+        ``J_s`` the Jacobian of the payload's horizontal position relative to
+        the trolley at rest. For a simple pendulum of length L carrying m this
+        is ``sqrt(2 E L / (m g))``; a double-pendulum mode, which mostly swings
+        the hook, counts with the small payload swing it causes.
+        """
         self._X1[0] = x
         _energies_batch_kernel(
-            self._X1, self.xs, self.ls, self.Q0, self.PP, self.W2, self.PEND, self._m1, self._g1
-        )
-        return float(self._g1[0, 0]), float(self._g1[0, 1])
+            self._X1, self.xs, self.ls, self.Q0, self.PP, self.W2, self.PEND, self.SW,
+            self._m1, self._g1,
+        )  # fmt: skip
+        g = self._g1[0]
+        return float(g[0]), float(g[1]), float(g[2])
+
+    def sway(self, x: np.ndarray) -> float:
+        """Payload sway amplitude [m] at state ``x`` (see :meth:`groups`)."""
+        return self.groups(x)[2]
 
     def energies_batch(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Batched variant for N cranes sharing this operating point.
 
-        Returns ``(mode energies (N, n_modes), groups (N, 2) = [pendulum, structural])`` [J].
+        Returns ``(mode energies (N, n_modes) [J], groups (N, 3))``; the groups
+        are pendulum energy [J], structural energy [J] and payload sway
+        amplitude [m] (see :meth:`groups`).
         """
         X = np.ascontiguousarray(X, dtype=np.float64)
         n_x = self.model.n_x
         if X.ndim != 2 or X.shape[1] != n_x:
             raise ValueError(f"X must have shape (N, {n_x}), got {X.shape}")
         modes = np.empty((X.shape[0], self.n_modes))
-        groups = np.empty((X.shape[0], 2))
+        groups = np.empty((X.shape[0], 3))
         _energies_batch_kernel(
-            X, self.xs, self.ls, self.Q0, self.PP, self.W2, self.PEND, modes, groups
+            X, self.xs, self.ls, self.Q0, self.PP, self.W2, self.PEND, self.SW, modes, groups
         )
         return modes, groups
 

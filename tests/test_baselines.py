@@ -6,7 +6,7 @@ on the modes of the linearisation at the final operating point, and the
 energy ``E`` of the lowest slewing (or radial) pendulum mode is turned into
 the equivalent payload sway amplitude ``A = sqrt(2 E L / (m g))`` [m] (a
 simple pendulum of length L = l + l_dp and mass m = payload + hook holding
-E; the env's ``info["sway_m"]`` uses the same scale for all pendulum modes).
+E; the env's ``info["sway_m"]`` adds the pendulum modes' payload swings in squares).
 The structure is undamped, so the modal energy after arrival is constant up
 to nonlinear exchange; the window mean removes that ripple.
 """

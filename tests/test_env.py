@@ -311,7 +311,10 @@ def test_record_video(tmp_path):
 
 
 def test_sway_amplitude_uses_current_rope_length():
-    """Equivalent sway from the pendulum energy at the *current* rope length (E = m g s^2 / 2L)."""
+    """The sway at the *current* rope length: a rope angle th with the lower pendulum in line
+    swings the payload by th (l + l_dp) relative to the trolley. In line is (almost) the
+    pendulum mode alone, so the modal sway is that displacement; tolerance 5 %: the
+    double-pendulum mode's share of the in-line shape and the interpolated basis."""
     env = gym.make("crane_env/CraneTransport-v0")
     env.reset(seed=0, options={"rope_length": 5.0, "initial_sway": 0.0})
     u = env.unwrapped
@@ -320,13 +323,9 @@ def test_sway_amplitude_uses_current_rope_length():
         ep.x = ep.model.rest_state(x_tr=ep.x[11], l=length)
         ep.x[6] = 0.01  # 0.01 rad tangential rope angle, lower pendulum in line
         ep.x[8] = 0.01
-        e_pend, _ = ep.energy.energies(ep.x)
-        s = u.core.sway_amplitude(ep, e_pend)
-        # potential energy of the displaced rigid double pendulum: g th^2/2 (m_h l + m_pl L)
-        m_h, m_pl, big_l = ep.op.hook_mass, ep.op.payload_mass, length + ep.op.sling_length
-        expected = 0.01 * np.sqrt(big_l * (m_h * length + m_pl * big_l) / (m_h + m_pl))
-        # tolerance: the interpolated modal basis (README: a few per cent) and elasticity
-        assert s == pytest.approx(expected, rel=0.05)
+        s = u.core.sway_amplitude(ep)
+        assert s == pytest.approx(0.01 * (length + ep.op.sling_length), rel=0.05)
+        assert s == ep.energy.groups(ep.x)[2]
 
 
 def test_stacked_infos_match_gymnasium_add_info():

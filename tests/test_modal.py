@@ -317,10 +317,81 @@ def test_energies_batch_matches_single(energy, model):
     X = np.array([_perturbed(modal.modal_analysis(model, x_tr, l), rng, 1.0)
                   for x_tr, l in ((10.0, 5.0), (33.3, 17.7))])  # fmt: skip
     modes, groups = energy.energies_batch(X)
+    assert groups.shape == (2, 3)
     for i in range(2):
         np.testing.assert_allclose(modes[i], energy.mode_energies(X[i]), rtol=1e-12)
-        np.testing.assert_allclose(groups[i], energy.energies(X[i]), rtol=1e-12)
-        np.testing.assert_allclose(groups[i].sum(), modes[i].sum(), rtol=1e-12)
+        np.testing.assert_allclose(groups[i], energy.groups(X[i]), rtol=1e-12)
+        np.testing.assert_allclose(groups[i, :2], energy.energies(X[i]), rtol=1e-12)
+        np.testing.assert_allclose(groups[i, :2].sum(), modes[i].sum(), rtol=1e-12)
+        assert groups[i, 2] == energy.sway(X[i]) > 0
+
+
+def _swing(model, x):
+    """Horizontal payload position relative to the trolley [m] (2,)."""
+    P = model.points(x)
+    return (P["payload"] - P["trolley"])[:2]
+
+
+def test_sway_of_a_mode_is_its_payload_displacement(energy, model):
+    """At a grid node, a mode displaced by eta (at rest) holds E = w^2 eta^2 / 2, and the
+    sway is the payload's horizontal displacement relative to the trolley: linear in eta,
+    so equal to the finite displacement up to O(eta) relative (eta = 1e-4 here). Structural
+    modes count zero, even where they move the payload."""
+    res = modal.modal_analysis(model, energy.xs[3], energy.ls[4])
+    rest = _swing(model, res.x0)
+    seen = set()
+    for k, kind in enumerate(res.kinds):
+        x = res.x0.copy()
+        x[:10] += 1e-4 * res.shapes[:, k]
+        d = np.linalg.norm(_swing(model, x) - rest)
+        if kind in modal.PENDULUM_KINDS:
+            assert energy.sway(x) == pytest.approx(d, rel=1e-3), kind
+            seen.add(kind)
+        else:
+            assert energy.sway(x) < 1e-9 * d
+    assert seen == set(modal.PENDULUM_KINDS)
+
+
+def test_sway_of_a_free_swing_is_its_amplitude(energy, model):
+    """Free swing of the nonlinear crane (drives held, no damping) started in one pendulum
+    mode: the largest payload swing over 3 periods equals the sway at the start (measured:
+    0.02 % and 0.2 %). Tolerance 5 %: at 1 cm the nonlinearity is O(1e-4), the
+    interpolated basis off the nodes 0.5 %, the exchange with other modes during the swing
+    (modes of the linearisation, not of the nonlinear system) a few per cent.
+
+    Known answers: the pendulum mode is the rigid in-line double pendulum, E = g th^2
+    (m_h l + m_pl L) / 2 at payload swing s = th L (measured agreement 0.03 %, tolerance 1 %
+    for the structure's share of the mode). The double-pendulum mode mostly swings the
+    hook: its payload swing is far below what a simple pendulum holding its energy would
+    have (measured 13x at this short rope)."""
+    x_tr, l = 0.5 * (energy.xs[3] + energy.xs[4]), 0.5 * (energy.ls[4] + energy.ls[5])  # off-node
+    res = modal.modal_analysis(model, x_tr, l)
+    big_l = l + model.op.sling_length
+    m = model.op.payload_mass + model.op.hook_mass
+    g = model.params.g
+    rest = _swing(model, res.x0)
+    for kind in ("pendulum", "double_pendulum"):
+        k = res.kinds.index(kind)
+        x = res.x0.copy()
+        x[:10] += res.shapes[:, k] * 0.01 / np.linalg.norm(
+            modal._sway_jacobian(model, res.x0) @ res.shapes[:, k]
+        )  # a 1 cm payload swing
+        s0 = energy.sway(x)
+        pend, _ = energy.energies(x)
+        n = round(3 * 2 * np.pi / res.omega[k] / model.dt)
+        amp = 0.0
+        for _ in range(n // 10):
+            status, _, _ = model.advance(x, np.zeros(3), 10)
+            assert status == 0
+            amp = max(amp, float(np.linalg.norm(_swing(model, x) - rest)))
+        assert s0 == pytest.approx(0.01, rel=5e-3), kind  # off-node interpolation
+        assert amp == pytest.approx(s0, rel=0.05), kind
+        if kind == "pendulum":
+            m_h, m_pl = model.op.hook_mass, model.op.payload_mass
+            rigid = np.sqrt(2 * pend * big_l**2 / (g * (m_h * l + m_pl * big_l)))
+            assert s0 == pytest.approx(rigid, rel=0.01)
+        else:
+            assert s0 < 0.2 * np.sqrt(2 * pend * big_l / (m * g))
 
 
 def test_hook_only_modal_energy(params):

@@ -441,15 +441,16 @@ class TaskCore:
         v = self.v_max
         return ((x[23] / v[0]) ** 2 + (x[24] / v[1]) ** 2 + (x[25] / v[2]) ** 2) / 3.0
 
-    def sway_amplitude(self, ep: Episode, e_pend: float) -> float:
-        """Equivalent payload sway amplitude [m] of a pendulum energy [J].
+    def sway_amplitude(self, ep: Episode, x: np.ndarray | None = None) -> float:
+        """Payload sway amplitude [m] of the episode's state (or of ``x``).
 
-        ``E = m g s^2 / (2 L)`` for a pendulum of length ``L = l + l_dp`` (the
-        current rope length) carrying ``m = m_pl + m_h`` at amplitude ``s``.
+        Root sum of squares over the pendulum modes of the payload swing
+        (horizontal, relative to the trolley) that each mode's energy stands
+        for (:meth:`crane_env.modal.ModalEnergy.groups`). For a simple
+        pendulum of length L carrying m at energy E this is
+        ``sqrt(2 E L / (m g))``.
         """
-        length = ep.x[12] + ep.op.sling_length
-        m = ep.op.payload_mass + ep.op.hook_mass
-        return math.sqrt(max(e_pend, 0.0) * 2.0 * length / (m * self.params.g))
+        return ep.energy.groups(ep.x if x is None else x)[2]
 
     def evaluate(
         self,
@@ -488,12 +489,11 @@ class TaskCore:
             info.update(reward_terms=terms, termination_reason=ep.done_reason, success=False)
             return float(sum(terms.values())), True, info
         x = ep.x
-        e_pend, e_struct = ep.energy.energies(x)
+        e_pend, e_struct, sway = ep.energy.groups(x)  # [J], [J], [m]
         tp = ep.target_point
         dx, dy, dz = pts[0, 5] - tp[0], pts[1, 5] - tp[1], pts[2, 5] - tp[2]
         horiz = math.sqrt(dx * dx + dy * dy)  # [m]
         dist = math.sqrt(dx * dx + dy * dy + dz * dz)  # [m]
-        sway = self.sway_amplitude(ep, e_pend)
         a0, a1, a2 = (min(max(float(v), -1.0), 1.0) for v in action)  # normalised, clipped
         l0, l1, l2 = ep.last_action
         effort = (a0 * a0 + a1 * a1 + a2 * a2) / 3.0

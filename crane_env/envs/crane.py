@@ -182,12 +182,15 @@ drawn from `self.np_random`.
 ## Rewards
 
 Per step: `progress` (metres of payload approach to the target) - `time`
-- `pendulum` (squared equivalent payload sway amplitude from the modal
-pendulum energy) - `structural` (modal structural energy per 100 J) -
+- `pendulum` (squared payload sway amplitude: per pendulum mode, the payload
+swing relative to the trolley that the mode's energy stands for, summed in
+squares; a simple pendulum of length L holding E swings by sqrt(2 E L / (m g))
+and a double-pendulum mode, which mostly swings the hook, by much less;
+`info["sway_m"]`) - `structural` (modal structural energy per 100 J) -
 `setpoint` (squared distance to the set point) - `drive_speed` (squared drive
 speeds relative to their limits; both sway damping only) - `action`
 - `action_rate` + `success` (once, on arrival) - `arrival_sway` (once, on
-arrival: the equivalent sway left then, per sway tolerance; weight 0 by
+arrival: the sway left then, per sway tolerance; weight 0 by
 default) + `failure` (-10 on numerical instability). Weights are the
 `reward_weights` kwarg; every term is in `info["reward_terms"]` and the
 terms sum to the reward. The modal energies come from
@@ -240,8 +243,8 @@ class CraneTransportEnv(CraneEnv):
     The episode starts at rest (with a small random initial sway) at a random
     slewing angle 0, trolley position and rope length, and ends (terminated,
     `"arrived"`) once the payload has stayed within `position_tolerance` of the
-    target point (horizontally; rope length likewise), with the equivalent
-    sway amplitude below `sway_tolerance` and the slewing and trolley drives
+    target point (horizontally; rope length likewise), with the payload
+    sway amplitude (`info["sway_m"]`) below `sway_tolerance` and the slewing and trolley drives
     at rest, for `hold_time` seconds.
     """
 
