@@ -21,6 +21,7 @@ Run folders of either engine (stable-baselines3 or RLlib, ``engine:`` in their
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import math
 import os
@@ -197,26 +198,9 @@ def run_episode(env, policy, seed: int, keep_trace: bool = False) -> EpisodeResu
         if term or trunc:
             success = bool(info.get("success", False))
             break
-    ep = u.episode
     # arrival: the step at which the final hold window began (it ends with the termination)
     t_transport = n * dt - (core.hold_time - dt if success else 0.0)
-    # residual sway: continue with the drives braked to rest, measure the payload's swing
-    model = ep.model
-    x = ep.x.copy()
-    per = round(dt / model.dt)
-    resid = 0.0
-    from crane_env import kernels as _k
-
-    pts = np.zeros((1, 3, 6))
-    sens = np.zeros((1, 12))
-    for _ in range(round(RESIDUAL_WINDOW_S / dt)):
-        v = x[23:26]
-        brake = np.clip(-v / dt, -core.a_max, core.a_max)
-        status, _, _ = model.advance(x, brake, per)
-        if status != _k.OK:
-            break
-        _k.observe_batch(model._variant, x[None], model.p[None], core.imu[None], pts, sens)
-        resid = max(resid, _sway(pts[0]))
+    resid = residual_sway(core, u.episode)
     return EpisodeResult(
         seed=seed,
         success=success,
@@ -229,6 +213,34 @@ def run_episode(env, policy, seed: int, keep_trace: bool = False) -> EpisodeResu
         trace=trace,
         episode_return=total_reward,
     )
+
+
+def residual_sway(core, ep) -> float:
+    """Largest payload swing [m] while the drives are braked to rest for RESIDUAL_WINDOW_S.
+
+    The drives get the command that stops them within a control period
+    (clipped to the acceleration limits) through the env's own integration
+    (:meth:`crane_env.envs.core.TaskCore.advance`: with the ``drive_lag``
+    effect the brake acts through the lag, as in the episode). Works on a copy;
+    the episode is left as it was.
+    """
+    from crane_env import kernels as _k
+
+    ep = copy.copy(ep)  # advance() replaces ep.x / ep.lag, never writes into them
+    model = ep.model
+    dt = core.control_period
+    per = round(dt / model.dt)
+    resid = 0.0
+    pts = np.zeros((1, 3, 6))
+    sens = np.zeros((1, 12))
+    for _ in range(round(RESIDUAL_WINDOW_S / dt)):
+        brake = np.clip(-ep.x[23:26] / dt, -core.a_max, core.a_max)
+        status, _, _ = core.advance(ep, brake, per)
+        if status != _k.OK:
+            break
+        _k.observe_batch(model._variant, ep.x[None], model.p[None], core.imu[None], pts, sens)
+        resid = max(resid, _sway(pts[0]))
+    return resid
 
 
 def summarize(policy: str, rng_name: str, results: list[EpisodeResult]) -> dict:
