@@ -207,3 +207,44 @@ def test_residual_spec_round_trip_with_fade():
     assert s.to_config() == {"base": "LQR", "scale": 0.5, "fade": [0.3, 0.6]}
     assert ResidualSpec.from_config(s.to_config()) == s
     assert "fade" not in ResidualSpec().to_config()  # older run configs stay as they were
+
+
+def test_watchdog_hands_a_stalled_crane_to_the_base_controller():
+    """A residual that cancels the LQR keeps the crane standing at its start; with
+    watchdog = 2 s the residual is switched off once the drives have stood still for 2 s
+    (20 control periods), and from then on the crane gets the LQR's command and moves.
+    Without the watchdog it never moves; reset re-arms it."""
+    spec = ResidualSpec(scale=2.0, watchdog=2.0)
+    env = gym.make(ENV)
+    for watchdog in (2.0, None):
+        obs, info = env.reset(seed=11)
+        ctl = ResidualController(ResidualSpec(scale=2.0, watchdog=watchdog))
+        ctl.reset(context_from_env(env))
+        start = env.unwrapped.episode.x[10:13].copy()
+        applied, tripped = [], []
+        for _ in range(60):
+            ctl.observe(obs, info)
+            a = ctl.combine(-ctl.base_action / 2.0)  # exactly cancels the LQR
+            applied.append(a)
+            tripped.append(ctl.tripped)
+            obs, _, _, _, info = env.step(a)
+        applied = np.abs(np.array(applied)).max(axis=1)
+        moved = np.abs(env.unwrapped.episode.x[10:13] - start).max()
+        if watchdog is None:
+            assert not any(tripped) and applied.max() == 0.0 and moved < 1e-6
+        else:
+            k = tripped.index(True)
+            assert k == 20  # stood still from the first observation: 20 periods of 0.1 s
+            assert applied[:k].max() == 0.0 and applied[k:].min() > 0.0
+            assert moved > 0.05
+    env.reset(seed=12)
+    ctl.reset(context_from_env(env))
+    assert not ctl.tripped and ctl.still_for == 0.0
+    assert spec.to_config() == {"base": "LQR", "scale": 2.0, "watchdog": 2.0}
+    assert ResidualSpec.from_config(spec.to_config()) == spec
+
+
+@pytest.mark.parametrize("watchdog", [0.0, -1.0, "long", True, float("inf")])
+def test_residual_watchdog_errors(watchdog):
+    with pytest.raises(ValueError, match="residual.watchdog must be a time in seconds"):
+        ResidualSpec.from_config({"base": "LQR", "scale": 0.5, "watchdog": watchdog})
