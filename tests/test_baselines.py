@@ -232,9 +232,9 @@ def test_lqr_design_is_stable():
 def test_lqr_transports_with_less_sway_than_trapezoid(seed):
     """Training-range episodes: the LQR arrives (env success) with little residual sway.
 
-    Measured (seeds 0, 1, 2): LQR arrives after 41.9 / 57.7 / 47.1 s with
-    info["sway_m"] 0.038 / 0.016 / 0.010 m; the trapezoid (16.0 / 26.7 / 24.2 s)
-    leaves 0.87 / 3.07 / 2.71 m (mean over 10 s after its profile).
+    Measured (seeds 0, 1, 2): LQR arrives after 41.8 / 57.7 / 47.1 s with
+    info["sway_m"] 0.013 / 0.019 / 0.010 m; the trapezoid (16.0 / 26.7 / 24.2 s)
+    leaves 0.74 / 3.73 / 2.79 m (mean over 10 s after its profile).
     """
     env = gym.make("crane_env/CraneTransport-v0", max_episode_steps=1500)
     obs, info = env.reset(seed=seed)
