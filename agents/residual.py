@@ -23,16 +23,6 @@ observation measures it (``sqrt((x_tr e_gamma)^2 + e_x^2 + e_l^2)``). Inside
 park it just outside the env's position tolerance (a learned bias balancing
 the LQR's small final pull).
 
-A watchdog bounds the worst case: with ``watchdog = T`` [s] the residual is
-switched off for the rest of the episode once the drives have stood still
-(moved less than :data:`WATCHDOG_MOTION`, measured from the drive errors in
-the observation as for ``fade``) for ``T`` seconds. A crane that stands still
-within the tolerances arrives (the env ends the episode after its 3 s hold),
-so with ``T`` above the hold time the watchdog acts only when the agent has
-parked the crane outside them; the base controller alone, the LQR, then
-finishes the approach. Positions, not speeds, are watched: the encoders'
-noise is far below the threshold, the speed signals' is not.
-
 A zero residual reproduces the base controller exactly (tested), so a
 residual agent starts at the baseline's performance and training can only be
 judged by whether it improves on it.
@@ -57,9 +47,6 @@ from agents.policy import EpisodeContext, context_from_episode
 
 #: Base controllers a residual agent can correct (names of :mod:`agents.baselines`).
 RESIDUAL_BASES = ("LQR",)
-#: [m] the drives count as standing still while they stay this close to where they were
-#: (tangential, trolley and rope, from the drive errors; watchdog)
-WATCHDOG_MOTION = 0.05
 
 
 @dataclass(frozen=True)
@@ -76,16 +63,11 @@ class ResidualSpec:
         ``(d_in, d_out)`` [m], ``0 <= d_in < d_out``: the authority fades linearly
         from full at ``d_out`` to zero at ``d_in`` from the target (module
         docstring); None: full authority everywhere.
-    watchdog
-        ``T`` [s] > 0: the residual is switched off for the rest of the episode
-        once the drives have stood still for ``T`` seconds without the episode
-        ending (module docstring); None: never.
     """
 
     base: str = "LQR"
     scale: float = 0.5
     fade: tuple[float, float] | None = None
-    watchdog: float | None = None
 
     def __post_init__(self) -> None:
         if self.base not in RESIDUAL_BASES:
@@ -108,12 +90,6 @@ class ResidualSpec:
                     f"got {f!r}"
                 )
             object.__setattr__(self, "fade", (float(f[0]), float(f[1])))
-        if self.watchdog is not None:
-            w = self.watchdog
-            ok = isinstance(w, numbers.Real) and not isinstance(w, bool)
-            if not (ok and 0.0 < float(w) < math.inf):
-                raise ValueError(f"residual.watchdog must be a time in seconds > 0, got {w!r}")
-            object.__setattr__(self, "watchdog", float(w))
 
     @classmethod
     def from_config(cls, spec: Any) -> ResidualSpec | None:
@@ -122,11 +98,10 @@ class ResidualSpec:
             return None
         if not isinstance(spec, dict):
             raise ValueError(f"residual: expected a mapping {{base, scale}}, got {spec!r}")
-        unknown = set(spec) - {"base", "scale", "fade", "watchdog"}
+        unknown = set(spec) - {"base", "scale", "fade"}
         if unknown:
             raise ValueError(
-                f"residual: unknown key(s) {sorted(unknown)}; expected base, scale (and fade, "
-                "watchdog)"
+                f"residual: unknown key(s) {sorted(unknown)}; expected base, scale (and fade)"
             )
         missing = {"base", "scale"} - set(spec)
         if missing:
@@ -134,30 +109,23 @@ class ResidualSpec:
         return cls(**spec)
 
     def to_config(self) -> dict[str, Any]:
-        """The mapping stored in ``config.yml`` (``fade`` and ``watchdog`` only when set)."""
+        """The mapping stored in ``config.yml`` (``fade`` only when set)."""
         out = asdict(self)
         if self.fade is None:
             del out["fade"]
         else:
             out["fade"] = list(self.fade)
-        if self.watchdog is None:
-            del out["watchdog"]
         return out
-
-
-def drive_errors(obs: np.ndarray) -> np.ndarray:
-    """Drive errors [m] from an env observation: ``(x_tr e_gamma, e_x, e_l)``
-    (tangential, trolley, rope; ``OBS_FIELDS`` of the env core)."""
-    from agents.baselines.lqr import OBS_ERR, OBS_XTR
-
-    o = np.asarray(obs, dtype=np.float64)
-    return np.array([o[OBS_XTR] * o[OBS_ERR[0]], o[OBS_ERR[1]], o[OBS_ERR[2]]])
 
 
 def target_distance(obs: np.ndarray) -> float:
     """Distance of the drives from their target [m] from an env observation:
     ``sqrt((x_tr e_gamma)^2 + e_x^2 + e_l^2)`` (``OBS_FIELDS`` of the env core)."""
-    return float(np.linalg.norm(drive_errors(obs)))
+    from agents.baselines.lqr import OBS_ERR, OBS_XTR
+
+    o = np.asarray(obs, dtype=np.float64)
+    tangential = o[OBS_XTR] * o[OBS_ERR[0]]
+    return math.sqrt(tangential**2 + o[OBS_ERR[1]] ** 2 + o[OBS_ERR[2]] ** 2)
 
 
 def fade_factor(fade: tuple[float, float] | None, obs: np.ndarray) -> float:
@@ -180,29 +148,10 @@ class ResidualController:
             raise TypeError(f"base controller {spec.base!r} cannot be told the applied action")
         self.base_action = np.zeros(3, dtype=np.float32)
         self.authority = 1.0  # fade factor of the last observation
-        self.control_period = 0.0  # [s]
-        self.rest_point: np.ndarray | None = None  # [m] watchdog: where the drives stood
-        self.still_for = 0.0  # [s] time the drives have stood still
-        self.tripped = False  # the watchdog has switched the residual off
 
     def reset(self, context: EpisodeContext) -> None:
-        """Design the base controller for the episode; re-arm the watchdog."""
+        """Design the base controller for the episode."""
         self.base.reset(context)
-        self.control_period = float(context.control_period)
-        self.rest_point = None
-        self.still_for = 0.0
-        self.tripped = False
-
-    def _watch(self, obs: np.ndarray) -> None:
-        if self.spec.watchdog is None or self.tripped:
-            return
-        e = drive_errors(obs)
-        if self.rest_point is None or np.linalg.norm(e - self.rest_point) > WATCHDOG_MOTION:
-            self.rest_point = e
-            self.still_for = 0.0
-        else:
-            self.still_for += self.control_period
-            self.tripped = self.still_for >= self.spec.watchdog - 1e-9
 
     def observe(self, obs: np.ndarray, info: dict) -> np.ndarray:
         """The agent's observation: ``obs`` followed by the base command for it."""
@@ -211,8 +160,7 @@ class ResidualController:
             raise FloatingPointError(
                 f"residual base controller {self.spec.base} returned {self.base_action}"
             )
-        self._watch(obs)
-        self.authority = 0.0 if self.tripped else fade_factor(self.spec.fade, obs)
+        self.authority = fade_factor(self.spec.fade, obs)
         return np.concatenate([np.asarray(obs, dtype=np.float32), self.base_action])
 
     def combine(self, residual: np.ndarray) -> np.ndarray:
