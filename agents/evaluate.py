@@ -65,7 +65,8 @@ class SB3Policy:
         vn = folder / "vecnormalize.pkl"
         if path.name == "best_model.zip" and (folder / "best_vecnormalize.pkl").exists():
             vn = folder / "best_vecnormalize.pkl"  # the statistics saved with the best model
-        self.env_kwargs = _run_env_kwargs(folder)
+        config = _run_config(folder)
+        self.env_kwargs = _env_kwargs_of(config)
         if vn.exists():
             import pickle
 
@@ -74,7 +75,7 @@ class SB3Policy:
             self.obs_rms, self.clip, self.eps = norm.obs_rms, norm.clip_obs, norm.epsilon
         from agents.residual import ResidualController, ResidualSpec
 
-        spec = ResidualSpec.from_config(_run_config(folder).get("residual"))
+        spec = ResidualSpec.from_config(config.get("residual"))
         self.residual = None if spec is None else ResidualController(spec)
         suffix = "" if spec is None else f"+{spec.base}"
         self.name = name or f"{algo}{suffix}:{folder.name}"
@@ -132,9 +133,9 @@ def _run_config(folder: Path) -> dict:
     return yaml.safe_load(cfg.read_text()) or {}
 
 
-def _run_env_kwargs(folder: Path) -> dict:
-    """Env kwargs a run was trained with (``config.yml``), without its randomisation range."""
-    kw = dict(_run_config(folder).get("env_kwargs") or {})
+def _env_kwargs_of(config: dict) -> dict:
+    """Env kwargs a run was trained with (its ``config.yml``), without its randomisation range."""
+    kw = dict(config.get("env_kwargs") or {})
     kw.pop("randomization", None)
     return kw
 
@@ -215,14 +216,17 @@ def run_episode(env, policy, seed: int, keep_trace: bool = False) -> EpisodeResu
     )
 
 
-def residual_sway(core, ep) -> float:
+def residual_sway(core, ep, speeds: list | None = None) -> float:
     """Largest payload swing [m] while the drives are braked to rest for RESIDUAL_WINDOW_S.
 
     The drives get the command that stops them within a control period
     (clipped to the acceleration limits) through the env's own integration
-    (:meth:`crane_env.envs.core.TaskCore.advance`: with the ``drive_lag``
-    effect the brake acts through the lag, as in the episode). Works on a copy;
-    the episode is left as it was.
+    (:meth:`crane_env.envs.core.TaskCore.advance`). With the ``drive_lag``
+    effect the brake acts through the lag, as in the episode, and counts the
+    speed the lag state will still add (``tau a_lag``): ``-(v + tau a_lag) / T``
+    brings the drive to rest without reversing. Works on a copy; the episode
+    is left as it was. ``speeds``, if given, gets the drive speeds (3) after
+    every control period [rad/s, m/s, m/s].
     """
     from crane_env import kernels as _k
 
@@ -234,12 +238,15 @@ def residual_sway(core, ep) -> float:
     pts = np.zeros((1, 3, 6))
     sens = np.zeros((1, 12))
     for _ in range(round(RESIDUAL_WINDOW_S / dt)):
-        brake = np.clip(-ep.x[23:26] / dt, -core.a_max, core.a_max)
+        v = ep.x[23:26] if ep.lag is None else ep.x[23:26] + core.drive_lag_tau * ep.lag
+        brake = np.clip(-v / dt, -core.a_max, core.a_max)
         status, _, _ = core.advance(ep, brake, per)
         if status != _k.OK:
             break
         _k.observe_batch(model._variant, ep.x[None], model.p[None], core.imu[None], pts, sens)
         resid = max(resid, _sway(pts[0]))
+        if speeds is not None:
+            speeds.append(ep.x[23:26].copy())
     return resid
 
 

@@ -188,7 +188,7 @@ class RLlibPolicy:
         import torch
         from ray.rllib.core.rl_module.rl_module import RLModule
 
-        from agents.evaluate import _run_env_kwargs
+        from agents.evaluate import _env_kwargs_of, _run_config
 
         self.path = path
         self.module = RLModule.from_checkpoint(str((path / "module").resolve()))
@@ -199,7 +199,7 @@ class RLlibPolicy:
         if (path / FILTER_FILE).exists():
             with np.load(path / FILTER_FILE) as z:
                 self.stats = {k: z[k] for k in z.files}
-        self.env_kwargs = _run_env_kwargs(folder)
+        self.env_kwargs = _env_kwargs_of(_run_config(folder))
         self.name = name or f"ppo_rllib:{folder.name}"
 
     def __getstate__(self) -> dict:  # shipped to Ray workers: torch module pickles as is

@@ -897,7 +897,7 @@ def _sway_jacobian(model: CraneModel, x0: np.ndarray, h: float = 1e-6) -> np.nda
 
     Central differences of :meth:`CraneModel.points` in the modal coordinates
     about the state ``x0`` [m per m or rad]; the points are smooth
-    trigonometric functions, so the O(h^2) error is about 1e-12 relative.
+    trigonometric functions: truncation O(h^2) ~ 1e-12, round-off ~ 1e-9 relative.
     """
     qm = model.qm_index
     J = np.empty((2, len(qm)))
@@ -960,11 +960,11 @@ def _energies_batch_kernel(X, xs, ls, Q0, PP, W2, PEND, SW, out_modes, out_group
         for m in range(out_modes.shape[1]):
             if PEND[ii, jj, m]:
                 ep += out_modes[k, m]
-                c = (1 - s) * (1 - t) * SW[i, j, m] + s * (1 - t) * SW[i + 1, j, m]
-                c += (1 - s) * t * SW[i, j + 1, m] + s * t * SW[i + 1, j + 1, m]
-                s2 += c * out_modes[k, m]
             else:
                 es += out_modes[k, m]
+            c = (1 - s) * (1 - t) * SW[i, j, m] + s * (1 - t) * SW[i + 1, j, m]
+            c += (1 - s) * t * SW[i, j + 1, m] + s * t * SW[i + 1, j + 1, m]
+            s2 += c * out_modes[k, m]
         out_groups[k, 0] = ep
         out_groups[k, 1] = es
         out_groups[k, 2] = np.sqrt(max(s2, 0.0))
@@ -1036,7 +1036,7 @@ class ModalEnergy:
         PP = np.zeros((n_trolley, n_rope, n, n_m))
         W2 = np.zeros((n_trolley, n_rope, n))
         PEND = np.zeros((n_trolley, n_rope, n), dtype=np.bool_)
-        SW = np.zeros((n_trolley, n_rope, n))  # [m^2/J] squared payload sway per mode energy
+        SW = np.zeros((n_trolley, n_rope, n))  # [m^2/J] squared payload swing per mode energy
         ref_phi = ref_M = None
         row_start = None
         q_guess = None
@@ -1068,9 +1068,10 @@ class ModalEnergy:
             W2[i, j] = w2[perm]
             PEND[i, j] = [kinds[k] in PENDULUM_KINDS for k in perm]
             # payload sway per mode energy: mode k at energy E swings the payload
-            # (relative to the trolley, horizontally) by |J_s phi_k| sqrt(2 E) / w_k [m]
+            # (relative to the trolley, horizontally) by |J_s phi_k| sqrt(2 E) / w_k [m];
+            # every mode counts by what it swings (continuous where mode kinds veer)
             d = _sway_jacobian(model, r.x0) @ phi  # (2, n) [m per unit modal coordinate]
-            SW[i, j] = np.where(PEND[i, j], 2.0 * (d**2).sum(axis=0) / W2[i, j], 0.0)
+            SW[i, j] = 2.0 * (d**2).sum(axis=0) / W2[i, j]
             PP[i, j][:, model.frozen] = 0.0
             ref_phi, ref_M = phi, r.linear.M
             if j == 0:
@@ -1097,14 +1098,19 @@ class ModalEnergy:
     def groups(self, x: np.ndarray) -> tuple[float, float, float]:
         """(pendulum energy [J], structural energy [J], payload sway amplitude [m]) at ``x``.
 
-        The sway amplitude is the root sum of squares over the pendulum modes
-        of the horizontal payload swing, relative to the trolley, that each
-        mode's energy stands for: ``s_k = |J_s phi_k| sqrt(2 E_k) / w_k`` with
-        ``J_s`` the Jacobian of the payload's horizontal position relative to
-        the trolley at rest. For a simple pendulum of length L carrying m this
-        is ``sqrt(2 E L / (m g))``; a double-pendulum mode, which mostly swings
-        the hook, counts with the small payload swing it causes.
+        The sway amplitude is the root sum of squares over the modes of the
+        horizontal payload swing, relative to the trolley, that each mode's
+        energy stands for: ``s_k = |J_s phi_k| sqrt(2 E_k) / w_k`` with ``J_s``
+        the Jacobian of the payload's horizontal position relative to the
+        trolley at rest. For a simple pendulum of length L carrying m this is
+        ``sqrt(2 E L / (m g))``; a double-pendulum mode, which mostly swings the
+        hook, counts with the small payload swing it causes, and structural
+        modes with the (small) rope angle they carry, so that the measure stays
+        continuous where pendulum and structural modes veer.
         """
+        x = np.asarray(x, dtype=np.float64)
+        if x.shape != (self.model.n_x,):
+            raise ValueError(f"x must be a state of shape ({self.model.n_x},), got {x.shape}")
         self._X1[0] = x
         _energies_batch_kernel(
             self._X1, self.xs, self.ls, self.Q0, self.PP, self.W2, self.PEND, self.SW,

@@ -293,15 +293,14 @@ def test_vector_env_with_drive_lag_matches_single_envs():
 
 def test_residual_sway_window_brakes_through_the_lag():
     """agents.evaluate's residual-sway window drives the brake through the episode's lag
-    (tau = 0 is the plain env bit for bit; from the same lagged state, braking through the
-    0.8 s lag swings the payload more than braking directly, measured 1.77 m against 1.41 m:
-    the drive keeps accelerating while the lag unloads) and leaves the episode as it was."""
-    import copy
-
+    (tau = 0 is the plain env bit for bit). With tau = 0.8 s the brake counts the speed
+    the lag will still add, so the drive comes to rest without reversing (a brake on the
+    speed alone rings through the lag: the trolley reversed 18 times in this window);
+    the episode is left as it was."""
     from agents.evaluate import residual_sway
 
     action = np.array([0.0, 1.0, 0.0], np.float32)  # trolley at full acceleration
-    out = {}
+    out, speeds = {}, {}
     for key, eff in (("plain", None), ("tau0", {"drive_lag": {"tau": 0.0}}),
                      ("lag", {"drive_lag": {"tau": 0.8}})):  # fmt: skip
         env = _trolley_env(effects=eff)
@@ -311,12 +310,13 @@ def test_residual_sway_window_brakes_through_the_lag():
         ep = env.episode
         x0 = ep.x.copy()
         lag0 = None if ep.lag is None else ep.lag.copy()
-        out[key] = residual_sway(env.core, ep)
+        speeds[key] = []
+        out[key] = residual_sway(env.core, ep, speeds=speeds[key])
         np.testing.assert_array_equal(ep.x, x0)
         if lag0 is not None:
             np.testing.assert_array_equal(ep.lag, lag0)
+            assert lag0[1] > 0.1  # the lag is loaded when the window starts
     assert np.isfinite(list(out.values())).all() and out["plain"] > 0.05
     assert out["tau0"] == out["plain"]
-    direct = copy.copy(ep)  # the lagged episode's state, braked without the lag
-    direct.lag = None
-    assert out["lag"] > 1.1 * residual_sway(env.core, direct)
+    v = np.array(speeds["lag"])[:, 1]  # trolley speed [m/s], positive at the start
+    assert v[0] > 0 and v.min() > -1e-3 and abs(v[-1]) < 1e-3

@@ -311,21 +311,30 @@ def test_record_video(tmp_path):
 
 
 def test_sway_amplitude_uses_current_rope_length():
-    """The sway at the *current* rope length: a rope angle th with the lower pendulum in line
-    swings the payload by th (l + l_dp) relative to the trolley. In line is (almost) the
-    pendulum mode alone, so the modal sway is that displacement; tolerance 5 %: the
-    double-pendulum mode's share of the in-line shape and the interpolated basis."""
+    """The sway at the *current* rope length, against the exact modal decomposition there:
+    a rope angle th with the lower pendulum in line (at rest) puts eta_k = (Phi^T M dq)_k
+    in mode k, which swings the payload by |J phi_k| |eta_k|; the sway is their root sum
+    of squares. Tolerance 2 %: the env's (8, 8) basis interpolated off its nodes (~1 %).
+    The in-line displacement itself, th (l + l_dp), is within 10 % (it is mostly the
+    pendulum mode; the double-pendulum part moves the payload the other way)."""
+    from crane_env import modal
+
     env = gym.make("crane_env/CraneTransport-v0")
     env.reset(seed=0, options={"rope_length": 5.0, "initial_sway": 0.0})
     u = env.unwrapped
     ep = u.episode
+    model = ep.model
     for length in (5.0, 22.0):
-        ep.x = ep.model.rest_state(x_tr=ep.x[11], l=length)
+        ep.x = model.rest_state(x_tr=ep.x[11], l=length)
         ep.x[6] = 0.01  # 0.01 rad tangential rope angle, lower pendulum in line
         ep.x[8] = 0.01
         s = u.core.sway_amplitude(ep)
-        assert s == pytest.approx(0.01 * (length + ep.op.sling_length), rel=0.05)
         assert s == ep.energy.groups(ep.x)[2]
+        r = modal.modal_analysis(model, float(ep.x[11]), length, check=False)
+        eta = r.shapes.T @ r.linear.M @ (ep.x[:10] - r.x0[:10])
+        swing = np.linalg.norm(modal._sway_jacobian(model, r.x0) @ r.shapes, axis=0)
+        assert s == pytest.approx(np.linalg.norm(swing * eta), rel=0.02)
+        assert s == pytest.approx(0.01 * (length + ep.op.sling_length), rel=0.1)
 
 
 def test_stacked_infos_match_gymnasium_add_info():

@@ -333,23 +333,44 @@ def _swing(model, x):
 
 
 def test_sway_of_a_mode_is_its_payload_displacement(energy, model):
-    """At a grid node, a mode displaced by eta (at rest) holds E = w^2 eta^2 / 2, and the
+    """At a grid node, a mode displaced by eta (at rest) holds E = w^2 eta^2 / 2, and its
     sway is the payload's horizontal displacement relative to the trolley: linear in eta,
-    so equal to the finite displacement up to O(eta) relative (eta = 1e-4 here). Structural
-    modes count zero, even where they move the payload."""
+    so equal to the finite displacement up to O(eta) relative (eta = 1e-4 here). Every
+    mode counts by what it swings (structural ones little: the rope angle they carry).
+    Two modes at once add in squares."""
     res = modal.modal_analysis(model, energy.xs[3], energy.ls[4])
     rest = _swing(model, res.x0)
-    seen = set()
+    d = {}
     for k, kind in enumerate(res.kinds):
         x = res.x0.copy()
         x[:10] += 1e-4 * res.shapes[:, k]
-        d = np.linalg.norm(_swing(model, x) - rest)
-        if kind in modal.PENDULUM_KINDS:
-            assert energy.sway(x) == pytest.approx(d, rel=1e-3), kind
-            seen.add(kind)
-        else:
-            assert energy.sway(x) < 1e-9 * d
-    assert seen == set(modal.PENDULUM_KINDS)
+        d[k] = np.linalg.norm(_swing(model, x) - rest)
+        assert energy.sway(x) == pytest.approx(d[k], rel=1e-3), kind
+    # per joule (swing d_k / w_k), the pendulum modes swing the payload > 10x more than any
+    # structural mode (measured 13x: tower torsion)
+    per_joule = {k: d[k] / res.omega[k] for k in d}
+    pend = [k for k, kind in enumerate(res.kinds) if kind == "pendulum"]
+    struct = [k for k, kind in enumerate(res.kinds) if kind not in modal.PENDULUM_KINDS]
+    assert min(per_joule[k] for k in pend) > 10 * max(per_joule[k] for k in struct)
+    i, j = res.kinds.index("pendulum"), res.kinds.index("double_pendulum")
+    x = res.x0.copy()
+    x[:10] += 1e-4 * (res.shapes[:, i] + res.shapes[:, j])
+    assert energy.sway(x) == pytest.approx(np.hypot(d[i], d[j]), rel=1e-3)
+
+
+def test_hook_only_sway_is_the_hook_pendulum(params):
+    """No payload: the sway is the hook's swing, sqrt(2 E l / (m_h g)) for the pendulum
+    mode's energy E (tolerance 1 %: the structure's share of the mode)."""
+    me = modal.ModalEnergy(params, OperatingPoint(0.0, 150.0, 2.0), n_trolley=4, n_rope=5)
+    res = modal.modal_analysis(me.model, me.xs[1], me.ls[2])
+    k = res.kinds.index("pendulum")
+    x = res.x0.copy()
+    x[:10] += 1e-3 * res.shapes[:, k]
+    pend, _ = me.energies(x)
+    simple = np.sqrt(2 * pend * me.ls[2] / (150.0 * params.g))
+    assert me.sway(x) == pytest.approx(simple, rel=0.01)
+    with pytest.raises(ValueError, match="state of shape"):
+        me.sway(pend)
 
 
 def test_sway_of_a_free_swing_is_its_amplitude(energy, model):

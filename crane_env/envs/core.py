@@ -79,7 +79,7 @@ DEFAULT_WEIGHTS = {
     "transport": {
         "progress": 1.0,  # per metre of payload approach to the target
         "time": 0.2,  # per second
-        "pendulum": 2.0,  # per second at 1 m equivalent sway amplitude (squared)
+        "pendulum": 2.0,  # per second at 1 m payload sway amplitude (squared)
         "structural": 0.1,  # per second at 100 J structural energy
         "action": 0.01,  # per second at full drive effort (squared)
         "action_rate": 0.05,  # per second at a full-scale change per step (squared)
@@ -441,14 +441,13 @@ class TaskCore:
         v = self.v_max
         return ((x[23] / v[0]) ** 2 + (x[24] / v[1]) ** 2 + (x[25] / v[2]) ** 2) / 3.0
 
-    def sway_amplitude(self, ep: Episode, x: np.ndarray | None = None) -> float:
+    def sway_amplitude(self, ep: Episode, *, x: np.ndarray | None = None) -> float:
         """Payload sway amplitude [m] of the episode's state (or of ``x``).
 
-        Root sum of squares over the pendulum modes of the payload swing
-        (horizontal, relative to the trolley) that each mode's energy stands
-        for (:meth:`crane_env.modal.ModalEnergy.groups`). For a simple
-        pendulum of length L carrying m at energy E this is
-        ``sqrt(2 E L / (m g))``.
+        Root sum of squares over the modes of the payload swing (horizontal,
+        relative to the trolley) that each mode's energy stands for
+        (:meth:`crane_env.modal.ModalEnergy.groups`). For a simple pendulum of
+        length L carrying m at energy E this is ``sqrt(2 E L / (m g))``.
         """
         return ep.energy.groups(ep.x if x is None else x)[2]
 
