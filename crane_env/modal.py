@@ -1170,12 +1170,13 @@ class ModalEnergy:
         Each test state has every exact mode excited with random phase and the
         same energy ``amplitude`` [J] about the exact rest position. Modes are
         matched by MAC. Returns the maximum relative errors of the total, the
-        pendulum and the structural energy, and of single mode energies
-        (relative to the total energy), plus the microseconds per call of
+        pendulum and the structural energy, of single mode energies
+        (relative to the total energy) and of the payload sway (:meth:`groups`,
+        against the exact modes' swings), plus the microseconds per call of
         :meth:`energies`.
         """
         rng = np.random.default_rng(seed)
-        err_tot = err_pend = err_struct = err_mode = err_rest = 0.0
+        err_tot = err_pend = err_struct = err_mode = err_rest = err_sway = 0.0
         for _ in range(n_points):
             x_tr = rng.uniform(self.xs[0], self.xs[-1])  # within the grid's range
             l = np.exp(rng.uniform(np.log(self.ls[0]), np.log(self.ls[-1])))
@@ -1187,7 +1188,10 @@ class ModalEnergy:
             x[self.model.qdm_index] = r.shapes @ (amp * r.omega * np.sin(ph))
             exact = np.full(r.n_modes, amplitude)
             approx = self.mode_energies(x)
-            pend, struct = self.energies(x)
+            pend, struct, sway = self.groups(x)
+            swing = np.linalg.norm(_sway_jacobian(self.model, r.x0) @ r.shapes, axis=0) * amp
+            ex_sway = float(np.sqrt((swing**2).sum()))
+            err_sway = max(err_sway, abs(sway - ex_sway) / ex_sway)
             ex_p = amplitude * sum(k in PENDULUM_KINDS for k in r.kinds)
             ex_s = amplitude * r.n_modes - ex_p
             tot = exact.sum()
@@ -1217,6 +1221,7 @@ class ModalEnergy:
             "structural_rel": err_struct,
             "mode_rel_to_total": err_mode,
             "rest_abs": err_rest,
+            "sway_rel": err_sway,
             "us_per_call": us,
         }
 

@@ -306,7 +306,7 @@ def test_single_mode_state(energy, model):
 
 def test_interpolation_error_within_tolerance(energy):
     err = energy.interpolation_error(n_points=15, seed=1)
-    for key in ("total_rel", "pendulum_rel", "structural_rel", "mode_rel_to_total"):
+    for key in ("total_rel", "pendulum_rel", "structural_rel", "mode_rel_to_total", "sway_rel"):
         assert err[key] < modal.INTERPOLATION_TOLERANCE, (key, err)
     assert err["rest_abs"] < 1e-8
     assert err["us_per_call"] > 0
