@@ -52,6 +52,7 @@ import numba
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from crane_env import _generated_kernels as _gk
 from crane_env import kernels as _k
 from crane_env.model import CraneModel, LinearModel, SimulationError
 from crane_env.parameters import CraneParameters, OperatingPoint
@@ -895,18 +896,27 @@ def _cell(nodes: np.ndarray, v: float) -> tuple[int, float]:
 def _sway_jacobian(model: CraneModel, x0: np.ndarray, h: float = 1e-6) -> np.ndarray:
     """(2, n_m) derivative of the payload's horizontal position relative to the trolley.
 
-    Central differences of :meth:`CraneModel.points` in the modal coordinates
-    about the state ``x0`` [m per m or rad]; the points are smooth
-    trigonometric functions: truncation O(h^2) ~ 1e-12, round-off ~ 1e-9 relative.
+    Central differences of the compiled points kernel in the modal
+    coordinates about the state ``x0`` [m per m or rad], in the slewing
+    frame (a rotation about the vertical: horizontal norms, all the sway
+    uses, are those of the Newtonian frame). The points are smooth
+    trigonometric functions: truncation O(h^2) ~ 1e-12, round-off ~ 1e-9
+    relative.
     """
-    qm = model.qm_index
-    J = np.empty((2, len(qm)))
-    for a, k in enumerate(qm):
-        xp, xn = x0.copy(), x0.copy()
-        xp[k] += h
-        xn[k] -= h
-        pp, pn = model.points(xp), model.points(xn)
-        J[:, a] = ((pp["payload"] - pp["trolley"]) - (pn["payload"] - pn["trolley"]))[:2] / (2 * h)
+    q0, _ = model.kernel_q(x0)
+    kern = [int(np.flatnonzero(model._q_index == k)[0]) for k in model.qm_index]
+    names = _gk.POINT_NAMES
+    i_pl, i_tr = names.index("payload"), names.index("trolley")
+    X = np.empty((3, len(names)))
+    J = np.empty((2, len(kern)))
+    for a, k in enumerate(kern):
+        q = q0.copy()
+        q[k] = q0[k] + h
+        model._points(q, model.p, X)
+        d = X[:2, i_pl] - X[:2, i_tr]
+        q[k] = q0[k] - h
+        model._points(q, model.p, X)
+        J[:, a] = (d - (X[:2, i_pl] - X[:2, i_tr])) / (2 * h)
     return J
 
 

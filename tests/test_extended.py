@@ -321,3 +321,28 @@ def test_env_with_damping_extensions():
     np.testing.assert_allclose(m.D, D, rtol=1e-12, atol=1e-12)
     # zeta 0.05 at omega ~0.5-1 rad/s over 30 s: energy falls to exp(-2 zeta omega t) ~ 0.05-0.2
     assert e_d < 0.4 * e_ref
+
+
+def test_sway_of_extended_modes_is_their_payload_displacement():
+    """With extra DOFs (rope elasticity, slewing compliance) the env's sway of a displaced
+    mode is still the payload's horizontal displacement relative to the trolley (linear in
+    the 1e-4 modal amplitude: 1e-3 relative), the extra modes included."""
+    from crane_env import modal
+    from crane_env.extensions import build_model
+    from crane_env.structure import load_parameters
+
+    effects = {"rope_elasticity": {"ea_per_fall": 2e6}, "slewing_compliance": {"c_slew": 5e7}}
+    m = build_model(load_parameters(), OperatingPoint(600.0, 150.0, 2.0), effects)
+    me = modal.ModalEnergy(model=m, n_trolley=4, n_rope=4)
+    res = modal.modal_analysis(m, me.xs[1], me.ls[2])
+    assert res.n_modes == 12 and "rope_bounce" in res.kinds
+
+    def swing(x):
+        P = m.points(x)
+        return (P["payload"] - P["trolley"])[:2]
+
+    for k, kind in enumerate(res.kinds):
+        x = res.x0.copy()
+        x[m.qm_index] += 1e-4 * res.shapes[:, k]
+        d = np.linalg.norm(swing(x) - swing(res.x0))
+        assert me.sway(x) == pytest.approx(d, rel=1e-3, abs=1e-12), kind
