@@ -286,7 +286,8 @@ def test_lqr_closed_loop_on_the_full_model_needs_the_observer_modes():
 def test_lqr_arrives_where_the_pendulum_only_observer_timed_out():
     """Same episode: with the observer modes the LQR meets the sway tolerance and arrives
     (the pendulum-only design sat at the target for 60 s while the double pendulum grew
-    from 0.14 to 0.23 m equivalent sway, and timed out at 120 s)."""
+    from 0.14 to 0.23 m of sway in the env's former, energy-equivalent measure, and timed
+    out at 120 s)."""
     env = gym.make("crane_env/CraneTransport-v0")
     obs, info = env.reset(seed=5019)
     p = LQRPolicy()

@@ -240,12 +240,13 @@ freedom; `full_state` still reports the 26 base states and no lag state).
 class CraneTransportEnv(CraneEnv):
     """Move the payload to a target and hold it there with little residual sway.
 
-    The episode starts at rest (with a small random initial sway) at a random
-    slewing angle 0, trolley position and rope length, and ends (terminated,
-    `"arrived"`) once the payload has stayed within `position_tolerance` of the
-    target point (horizontally; rope length likewise), with the payload
-    sway amplitude (`info["sway_m"]`) below `sway_tolerance` and the slewing and trolley drives
-    at rest, for `hold_time` seconds.
+    The episode starts at rest (with a small random initial sway) at slewing
+    angle 0 and a random trolley position and rope length, and ends
+    (terminated, `"arrived"`) once the payload has stayed within
+    `position_tolerance` of the target point (horizontally; rope length
+    likewise), with the payload sway amplitude (`info["sway_m"]`) below
+    `sway_tolerance` and the slewing and trolley drives at rest (below 1e-3
+    rad/s and 0.01 m/s), for `hold_time` seconds.
     """
 
     task = "transport"
