@@ -439,7 +439,7 @@ class TaskCore:
     def _speed2(self, x: np.ndarray) -> float:
         """Mean squared drive speed relative to the speed limits."""
         v = self.v_max
-        return ((x[23] / v[0]) ** 2 + (x[24] / v[1]) ** 2 + (x[25] / v[2]) ** 2) / 3.0
+        return float(((x[23] / v[0]) ** 2 + (x[24] / v[1]) ** 2 + (x[25] / v[2]) ** 2) / 3.0)
 
     def sway_amplitude(self, ep: Episode, *, x: np.ndarray | None = None) -> float:
         """Payload sway amplitude [m] of the episode's state (or of ``x``).
