@@ -182,11 +182,12 @@ drawn from `self.np_random`.
 ## Rewards
 
 Per step: `progress` (metres of payload approach to the target) - `time`
-- `pendulum` (squared payload sway amplitude: per pendulum mode, the payload
-swing relative to the trolley that the mode's energy stands for, summed in
-squares; a simple pendulum of length L holding E swings by sqrt(2 E L / (m g))
-and a double-pendulum mode, which mostly swings the hook, by much less;
-`info["sway_m"]`) - `structural` (modal structural energy per 100 J) -
+- `pendulum` (squared payload sway amplitude: per mode, the payload swing
+relative to the trolley that the mode's energy stands for, summed in squares;
+a simple pendulum of length L holding E swings by sqrt(2 E L / (m g)), a
+double-pendulum mode, which mostly swings the hook, by much less, and a
+structural mode by the small rope angle it carries; `info["sway_m"]`) -
+`structural` (modal structural energy per 100 J) -
 `setpoint` (squared distance to the set point) - `drive_speed` (squared drive
 speeds relative to their limits; both sway damping only) - `action`
 - `action_rate` + `success` (once, on arrival) - `arrival_sway` (once, on
