@@ -80,7 +80,7 @@ import scipy.linalg as sla
 
 from agents.baselines.trapezoid import integrate_profile, stack_profiles, trapezoid_profiles
 from agents.policy import EpisodeContext
-from crane_env.modal import modal_analysis
+from crane_env.modal import ModalResult, modal_analysis
 from crane_env.model import CraneModel
 
 #: Observation indices (crane_env.envs.core.OBS_FIELDS) the LQR uses.
@@ -103,11 +103,14 @@ def reduced_model(
     observer_modes: bool = True,
     reference: dict[str, np.ndarray] | None = None,
     radial: bool = True,
+    res: ModalResult | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
     """Continuous reduced design model at one operating point.
 
     Parameters
     ----------
+    res
+        ``modal_analysis(model, x_tr, l, check=False)`` if already computed.
     observer_modes
         Add, after the two pendulum modes, the next modes of each direction the
         rope angles see (see module docstring): slewing the tower torsion and
@@ -140,7 +143,8 @@ def reduced_model(
         The bases used, per key ``"pendulum"`` (n_m, 2), ``"slewing"``, ``"radial"``
         (n_m, k): pass as ``reference`` at the neighbouring nodes.
     """
-    res = modal_analysis(model, float(x_tr), float(l), check=False)
+    if res is None:
+        res = modal_analysis(model, float(x_tr), float(l), check=False)
     M = res.linear.M
     payload = model.op.payload_mass > 0
     n_obs = {"slewing": 2 if payload else 1, "radial": 1 if payload and radial else 0}
@@ -188,7 +192,9 @@ def reduced_model(
     return A, B, phi_hat, res.x0[6:8].copy(), shapes
 
 
-def radial_separated(model: CraneModel, xs: np.ndarray, ls: np.ndarray) -> bool:
+def radial_separated(
+    model: CraneModel, xs: np.ndarray, ls: np.ndarray, analyses: dict | None = None
+) -> bool:
     """Whether the radial double pendulum stays below ``RADIAL_SEPARATION`` times the
     next radial mode's frequency at the corners of the trolley x rope range [m].
 
@@ -197,12 +203,16 @@ def radial_separated(model: CraneModel, xs: np.ndarray, ls: np.ndarray) -> bool:
     nodes and interpolated filters go unstable (up to 6 1/s growth on the full
     linearisation, measured on 60 episodes); the LQR then leaves it out. It is
     then near or above 8 rad/s, where the slow filter hardly responds anyway.
+    ``analyses``: ``{(x, l): modal_analysis(model, x, l, check=False)}`` already
+    computed (the scheduling nodes'), used where it has the corner.
     """
     if model.op.payload_mass <= 0:
         return False
     for x in (xs[0], xs[-1]):
         for l in (ls[0], ls[-1]):
-            res = modal_analysis(model, float(x), float(l), check=False)
+            res = (analyses or {}).get((float(x), float(l)))
+            if res is None:
+                res = modal_analysis(model, float(x), float(l), check=False)
             ks = sorted((int(k) for k in res.modes(direction="radial")), key=lambda k: res.omega[k])
             if len(ks) < 3 or res.omega[ks[1]] >= RADIAL_SEPARATION * res.omega[ks[2]]:
                 return False
@@ -344,8 +354,12 @@ class LQRPolicy:
     def design(
         self, model: CraneModel, x_tr: float, l: float, T: float,
         reference: dict[str, np.ndarray] | None = None, radial: bool = True,
+        res: ModalResult | None = None,
     ) -> dict:  # fmt: skip
         """Discrete LQR and modal observer at one operating point (m modes).
+
+        ``res``: the point's ``modal_analysis(model, x_tr, l, check=False)`` if
+        already computed.
 
         Returns
         -------
@@ -358,7 +372,7 @@ class LQRPolicy:
             controlled part (drives and pendulum modes) under state feedback.
         """
         A, B, phi_hat, phi0, shapes = reduced_model(
-            model, x_tr, l, self.observer_modes, reference, radial
+            model, x_tr, l, self.observer_modes, reference, radial, res
         )
         m = len(phi_hat)
         Ad, Bd = discretise(A, B, T)
@@ -409,13 +423,18 @@ class LQRPolicy:
         self.nodes_x = np.linspace(xs[0], xs[1], nx)
         self.nodes_l = np.geomspace(ls[0], ls[1], nl)
         keys = ("K", "L", "Ao", "Bo", "C", "phi0")
-        # every node's modal basis aligned with the first node's (reduced_model)
+        # one modal analysis per node, shared by the corner check and the designs
+        res = {(float(x), float(l)): modal_analysis(model, float(x), float(l), check=False)
+               for x in self.nodes_x for l in self.nodes_l}  # fmt: skip
         self.radial_observer = self.observer_modes and radial_separated(
-            model, self.nodes_x, self.nodes_l
+            model, self.nodes_x, self.nodes_l, res
         )
-        first = self.design(model, self.nodes_x[0], self.nodes_l[0], T, None, self.radial_observer)
+        # every node's modal basis aligned with the first node's (reduced_model)
+        x0, l0 = float(self.nodes_x[0]), float(self.nodes_l[0])
+        first = self.design(model, x0, l0, T, None, self.radial_observer, res[x0, l0])
         designs = [[first if (i, j) == (0, 0) else
-                    self.design(model, x, l, T, first["shapes"], self.radial_observer)
+                    self.design(model, x, l, T, first["shapes"], self.radial_observer,
+                                res[float(x), float(l)])
                     for j, l in enumerate(self.nodes_l)]
                    for i, x in enumerate(self.nodes_x)]  # fmt: skip
         self.schedule = {k: np.array([[d[k] for d in row] for row in designs]) for k in keys}
