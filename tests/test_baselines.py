@@ -6,7 +6,7 @@ on the modes of the linearisation at the final operating point, and the
 energy ``E`` of the lowest slewing (or radial) pendulum mode is turned into
 the equivalent payload sway amplitude ``A = sqrt(2 E L / (m g))`` [m] (a
 simple pendulum of length L = l + l_dp and mass m = payload + hook holding
-E; the env's ``info["sway_m"]`` adds the pendulum modes' payload swings in squares).
+E; the env's ``info["sway_m"]`` adds every mode's payload swing in squares).
 The structure is undamped, so the modal energy after arrival is constant up
 to nonlinear exchange; the window mean removes that ripple.
 """
@@ -228,6 +228,17 @@ def test_lqr_design_is_stable():
     assert np.max(np.abs(np.linalg.eigvals(d["Ao"] - d["Ao"] @ d["L"] @ d["C"]))) < 1.0
 
 
+def _lqr_episode(env, seed: int) -> dict:
+    """Run the LQR on one episode of ``env`` until it ends; the last step's info."""
+    obs, info = env.reset(seed=seed)
+    p = LQRPolicy()
+    p.reset(context_from_env(env))
+    while True:
+        obs, _, term, trunc, info = env.step(p.act(obs, info))
+        if term or trunc:
+            return info
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_lqr_transports_with_less_sway_than_trapezoid(seed):
     """Training-range episodes: the LQR arrives (env success) with little residual sway.
@@ -237,13 +248,7 @@ def test_lqr_transports_with_less_sway_than_trapezoid(seed):
     leaves 0.74 / 3.73 / 2.79 m (mean over 10 s after its profile).
     """
     env = gym.make("crane_env/CraneTransport-v0", max_episode_steps=1500)
-    obs, info = env.reset(seed=seed)
-    p = LQRPolicy()
-    p.reset(context_from_env(env))
-    for _ in range(1500):
-        obs, _, term, trunc, info = env.step(p.act(obs, info))
-        if term or trunc:
-            break
+    info = _lqr_episode(env, seed)
     assert info["success"], info.get("termination_reason")
     lqr_sway = info["sway_m"]
     obs, info = env.reset(seed=seed)
@@ -288,14 +293,7 @@ def test_lqr_arrives_where_the_pendulum_only_observer_timed_out():
     (the pendulum-only design sat at the target for 60 s while the double pendulum grew
     from 0.14 to 0.23 m of sway in the env's former, energy-equivalent measure, and timed
     out at 120 s)."""
-    env = gym.make("crane_env/CraneTransport-v0")
-    obs, info = env.reset(seed=5019)
-    p = LQRPolicy()
-    p.reset(context_from_env(env))
-    for _ in range(1200):
-        obs, _, term, trunc, info = env.step(p.act(obs, info))
-        if term or trunc:
-            break
+    info = _lqr_episode(gym.make("crane_env/CraneTransport-v0"), 5019)
     assert info["success"], info.get("termination_reason")
     assert info["time_s"] < 100.0
 
