@@ -52,11 +52,31 @@ discretisation at the control period) gives ``K``; the command is
 where the reference ``(e_ref, de_ref, a_ref)`` is a trapezoid from start to
 target using ``accel_fraction`` of the acceleration and ``speed_fraction``
 of the speed limits (the remaining authority is for the feedback, and the
-speed-limited reference keeps the drives off their speed limits), with zero
-pendulum reference. Without a reference an LQR started 30 m from its target
-would saturate and hit the speed limits; with it the error stays small and
-the linear design applies. After the reference ends, the LQR regulates to
-the target at rest.
+speed-limited reference keeps the drives off their speed limits). Without a
+reference an LQR started 30 m from its target would saturate and hit the
+speed limits; with it the error stays small and the linear design applies.
+After the reference ends, the LQR regulates to the target at rest.
+
+Two-degree-of-freedom reference (defaults ``reference_shaper="ZVD"``,
+``modal_reference=True``): the slewing and trolley trapezoids are shaped by
+a ZVD shaper on the design model's modal pendulum frequencies
+(:func:`agents.baselines.shapers.shape_profiles`, as the ``ZVD-modal``
+baseline), and the pendulum-mode part of ``z_ref`` is the design model's
+modal response to the shaped reference accelerations
+(:meth:`LQRPolicy.modal_response`: ``eta+ = Ao eta + Bo a_ref``, scheduled
+along the reference's trolley position and rope length). The feedback then
+acts on the deviation from a swing the reference is meant to have, instead
+of fighting it: with a zero pendulum reference the LQR held the payload back
+during acceleration, fell behind the reference and overshot the target
+(held-out episode 5004: 1.8 m trolley, 0.19 rad slewing overshoot; arrival
+40 s after the reference ended). The shaped reference ends with the
+pendulum (nearly) at rest, where ``z_ref`` returns to zero. Measured on 12
+fresh episodes per range (seeds 5000-5011), mean transport time / residual
+sway: 41.1 s / 31 mm -> 36.6 s / 25 mm (training range), 53.7 s / 34 mm ->
+40.0 s / 21 mm (held out); the modal reference alone (unshaped) was slower
+(44.9 / 58.0 s), the shaped reference without it too (44.0 / 58.0 s).
+The reference does not enter the closed loop's eigenvalues
+(:func:`closed_loop`), only its feedforward.
 
 Weights (Bryson's rule, in metres at the payload): 1 m of tangential error
 (``x_tr e_gamma``), trolley or hoist error; 1 m/s of drive speed; 0.1 m of
@@ -78,6 +98,7 @@ import warnings
 import numpy as np
 import scipy.linalg as sla
 
+from agents.baselines.shapers import SHAPERS, shape_profiles
 from agents.baselines.trapezoid import integrate_profile, stack_profiles, trapezoid_profiles
 from agents.policy import EpisodeContext
 from crane_env.modal import ModalResult, modal_analysis
@@ -292,6 +313,12 @@ class LQRPolicy:
     observer_modes
         Carry the torsion and double-pendulum modes in the observer (module
         docstring); False: the pendulum modes only.
+    reference_shaper
+        ``"ZV"``, ``"ZVD"`` or ``"EI"``: shape the reference's slewing and trolley
+        trapezoids on the modal pendulum frequencies; None: plain trapezoids.
+    modal_reference
+        Track the design model's modal response to the reference (module
+        docstring); False: zero pendulum reference.
     name
         Policy name.
 
@@ -304,6 +331,9 @@ class LQRPolicy:
         ``Ao``, ``Bo``, ``C`` of the pendulum observer, ``phi0`` rope angles at rest.
     spectral_radius
         (n_trolley, n_rope) largest closed-loop eigenvalue modulus of the design model.
+    ref_acc, ref_err, ref_vel, ref_eta
+        The episode's reference after :meth:`reset`: (n, 3) accelerations, (n + 1, 3)
+        drive errors and speeds, (n + 1, 2 m) modal state (:meth:`modal_response`).
     """
 
     def __init__(
@@ -319,9 +349,17 @@ class LQRPolicy:
         angle_noise: float = 0.1,
         rate_noise: float = 0.1,
         observer_modes: bool = True,
+        reference_shaper: str | None = "ZVD",
+        modal_reference: bool = True,
         name: str = "LQR",
     ) -> None:
+        if reference_shaper is not None and reference_shaper not in SHAPERS:
+            raise ValueError(
+                f"reference_shaper must be one of {SHAPERS} or None, got {reference_shaper!r}"
+            )
         self.name = name
+        self.reference_shaper = reference_shaper
+        self.modal_reference = bool(modal_reference)
         self.accel_fraction = accel_fraction
         self.speed_fraction = speed_fraction
         self.sway_weight = float(sway_weight)
@@ -442,6 +480,8 @@ class LQRPolicy:
             [[np.max(np.abs(d["eig"])) for d in row] for row in designs]
         )
         profiles = trapezoid_profiles(context, self.accel_fraction, self.speed_fraction)
+        if self.reference_shaper is not None:
+            profiles, _ = shape_profiles(context, profiles, self.reference_shaper, "modal")
         table = stack_profiles(profiles)
         pos, vel = integrate_profile(table, s, T)
         err = pos - t
@@ -449,11 +489,31 @@ class LQRPolicy:
         self.ref_acc = table
         self.ref_err = err
         self.ref_vel = vel
+        self.ref_eta = self.modal_response(table, pos)
         # predicted modal state [eta_s, deta_s, eta_r, deta_r, observer modes...]
         self.eta = np.zeros(self.schedule["Ao"].shape[-1])
         self.observer_resets = 0  # restarts of a diverged observer in this episode
         self._post = None  # (posterior eta, Ao, Bo) of the last act(), for applied()
         self._k = 0
+
+    def modal_response(self, table: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        """Modal reference: the design model's modes driven by the reference (module docstring).
+
+        ``table`` (n, 3) reference accelerations, ``pos`` (n + 1, 3) reference drive
+        positions [rad, m, m]. Returns (n + 1, 2 m): the modal state ``[eta_s,
+        deta_s, eta_r, deta_r, ...]`` at every control instant, from rest, through
+        the discrete modal dynamics ``eta+ = Ao eta + Bo a`` scheduled at the
+        reference's trolley position and rope length; the last row (the reference
+        at rest) is zero. All zero if ``modal_reference`` is off.
+        """
+        n = len(table)
+        out = np.zeros((n + 1, self.schedule["Ao"].shape[-1]))
+        if not self.modal_reference:
+            return out
+        for k in range(n - 1):
+            d = self.scheduled(pos[k, 1], pos[k, 2])
+            out[k + 1] = d["Ao"] @ out[k] + d["Bo"] @ table[k]
+        return out
 
     # ------------------------------------------------------------------- act
     def scheduled(self, x_tr: float, l: float) -> dict[str, np.ndarray]:
@@ -498,7 +558,7 @@ class LQRPolicy:
         z[0:3] = o[list(OBS_ERR)] - self.ref_err[kk]
         z[0] = (z[0] + np.pi) % (2.0 * np.pi) - np.pi
         z[3:6] = o[list(OBS_VEL)] - self.ref_vel[kk]
-        z[6:] = eta
+        z[6:] = eta - self.ref_eta[kk]
         u = a_ref - d["K"] @ z
         action = np.clip(u / self._a_max, -1.0, 1.0).astype(np.float32)  # as the env receives it
         self._post = (eta, d["Ao"], d["Bo"])

@@ -337,6 +337,53 @@ def _phase_midpoints(seq: np.ndarray) -> list[int]:
     return [int(np.mean(ix)) for ix in (acc, dec) if len(ix)]
 
 
+def profile_design_omegas(
+    context: EpisodeContext, profiles: list[np.ndarray], source: str = "modal"
+) -> list[float]:
+    """Design frequency [rad/s] of the slewing and of the trolley drive for ``profiles``.
+
+    The mean of the ``source`` frequencies (:func:`design_frequencies`) at the
+    midpoints of the drive's acceleration and deceleration phases, at the
+    trolley position and rope length the unshaped ``profiles`` (per drive,
+    accelerations per control interval) have there (module docstring); NaN
+    for a drive that does not move.
+    """
+    T = context.control_period
+    pos, _ = integrate_profile(stack_profiles(profiles), context.start, T)
+    out = []
+    for drive in (0, 1):
+        ws = []
+        for k in _phase_midpoints(profiles[drive]):
+            x_tr, l = pos[min(k, len(pos) - 1), 1], pos[min(k, len(pos) - 1), 2]
+            ws.append(design_frequencies(context.model, x_tr, l, source)[drive])
+        out.append(float(np.mean(ws)) if ws else float("nan"))
+    return out
+
+
+def shape_profiles(
+    context: EpisodeContext, profiles: list[np.ndarray], shaper: str, source: str = "modal",
+    frequency_scale: float = 1.0, zeta: float = 0.0, vtol: float = EI_VTOL,
+) -> tuple[list[np.ndarray], tuple[GridShaper | None, GridShaper | None]]:  # fmt: skip
+    """Shape the slewing and trolley ``profiles`` (the hoist's stays as it is).
+
+    Each moving drive's sequence is convolved with a grid ``shaper`` (``"ZV"``,
+    ``"ZVD"``, ``"EI"``) designed at :func:`profile_design_omegas` times
+    ``frequency_scale`` with damping ratio ``zeta``. Returns the new profiles
+    and the two shapers (None for a drive that does not move).
+    """
+    omegas = profile_design_omegas(context, profiles, source)
+    out = list(profiles)
+    shapers: list[GridShaper | None] = [None, None]
+    for drive in (0, 1):
+        if len(profiles[drive]) == 0:
+            continue
+        sh = grid_shaper(shaper, omegas[drive] * frequency_scale, context.control_period,
+                         zeta, vtol)  # fmt: skip
+        shapers[drive] = sh
+        out[drive] = sh.shape(profiles[drive])
+    return out, (shapers[0], shapers[1])
+
+
 class ShaperPolicy(ProfilePolicy):
     """Trapezoidal moves shaped by ZV, ZVD or EI per drive (open loop).
 
@@ -398,32 +445,16 @@ class ShaperPolicy(ProfilePolicy):
 
     def design_omegas(self, context: EpisodeContext, profiles: list[np.ndarray]) -> list[float]:
         """Design frequency [rad/s] of the slewing and trolley drive (see module docstring)."""
-        T = context.control_period
-        pos, _ = integrate_profile(stack_profiles(profiles), context.start, T)
-        out = []
-        for drive in (0, 1):
-            mids = _phase_midpoints(profiles[drive])
-            ws = []
-            for k in mids:
-                x_tr, l = pos[min(k, len(pos) - 1), 1], pos[min(k, len(pos) - 1), 2]
-                ws.append(design_frequencies(context.model, x_tr, l, self.frequency_source)[drive])
-            out.append(float(np.mean(ws)) * self.frequency_scale if ws else float("nan"))
-        return out
+        ws = profile_design_omegas(context, profiles, self.frequency_source)
+        return [w * self.frequency_scale for w in ws]
 
     def reset(self, context: EpisodeContext) -> None:
         """Design the trapezoids and shape the slewing and trolley profiles."""
         profiles = trapezoid_profiles(context, speed_fraction=self.speed_fraction)
-        omegas = self.design_omegas(context, profiles)
-        shapers: list[GridShaper | None] = [None, None]
-        for drive in (0, 1):
-            if len(profiles[drive]) == 0:
-                continue
-            sh = grid_shaper(
-                self.shaper, omegas[drive], context.control_period, self.damping_ratio, self.vtol
-            )
-            shapers[drive] = sh
-            profiles[drive] = sh.shape(profiles[drive])
-        self.shapers = (shapers[0], shapers[1])
+        profiles, self.shapers = shape_profiles(
+            context, profiles, self.shaper, self.frequency_source, self.frequency_scale,
+            self.damping_ratio, self.vtol,
+        )
         self._set_table(context, stack_profiles(profiles))
 
 
