@@ -228,6 +228,76 @@ def test_lqr_design_is_stable():
     assert np.max(np.abs(np.linalg.eigvals(d["Ao"] - d["Ao"] @ d["L"] @ d["C"]))) < 1.0
 
 
+#: Trolley 30 -> 10 m and a 45 degree slew at a fixed 20 m rope, data-sheet structure.
+TWO_DOF_MOVE = {**ISSUE_POINT, "trolley_target": 10.0, "slewing_target": math.pi / 4}
+
+
+def _tracking(policy: LQRPolicy) -> tuple[float, float, float]:
+    """Largest drive deviation from the reference [m at the payload: x_tr e_gamma, e_x],
+    reference duration [s] and arrival time [s] of ``policy`` on TWO_DOF_MOVE."""
+    env = gym.make("crane_env/CraneTransport-v0", randomization=TWO_DOF_MOVE)
+    obs, info = env.reset(seed=0)
+    policy.reset(context_from_env(env))
+    n, k, dev = len(policy.ref_acc), 0, 0.0
+    while True:
+        if k < n:
+            e = obs[[0, 3]] - policy.ref_err[k, :2]
+            dev = max(dev, abs(e[0]) * obs[2], abs(e[1]))
+        obs, _, term, trunc, info = env.step(policy.act(obs, info))
+        k += 1
+        if term or trunc:
+            assert info["success"], info.get("termination_reason")
+            return dev, n * 0.1, info["time_s"] - env.unwrapped.core.hold_time
+
+
+def test_lqr_modal_reference_keeps_the_crane_on_its_reference():
+    """Two-degree-of-freedom reference (module docstring of agents.baselines.lqr): with the
+    design model's modal response as pendulum reference, the feedback no longer holds the
+    payload back against the swing the reference accelerations must cause. Measured:
+    largest deviation from the reference 0.22 m (3.7 m with a zero pendulum reference),
+    arrival (start of the hold) 1.0 s after the 35.5 s reference ended (20.4 s later with a
+    zero pendulum reference). The bound 3 s is a third of the pendulum period (9 s): the
+    arrival is not a settling of the swing afterwards."""
+    dev, t_ref, t_arr = _tracking(LQRPolicy())
+    dev0, _, t_arr0 = _tracking(LQRPolicy(modal_reference=False))
+    assert dev < 0.1 * dev0 and dev < 0.5
+    assert t_arr < t_ref + 3.0 < t_arr0
+
+
+def test_lqr_shaped_reference_ends_with_the_pendulum_at_rest():
+    """The ZVD-shaped reference leaves the design model's pendulum modes (nearly) at rest
+    when it ends, so that the reference's return to zero swing there is consistent;
+    unshaped, they keep a swing of the order of their peak. Amplitude of each pendulum
+    mode ``sqrt(eta^2 + (deta / omega)^2)`` at the reference's last step relative to its
+    peak: measured 3.5 % (slewing) and 2.6 % (radial) shaped (ZVD residual for the
+    frequency change over the trolley's 30 -> 10 m), 48 % and 100 % unshaped."""
+    env = gym.make("crane_env/CraneTransport-v0", randomization=TWO_DOF_MOVE)
+    env.reset(seed=0)
+    ctx = context_from_env(env)
+    ratios = {}
+    for shaper in ("ZVD", None):
+        p = LQRPolicy(reference_shaper=shaper)
+        p.reset(ctx)
+        res = modal_analysis(ctx.model, float(ctx.target[1]), float(ctx.target[2]), check=False)
+        out = []
+        for j, direction in enumerate(("slewing", "radial")):
+            w = res.omega[res.modes(direction=direction, kind="pendulum")[0]]
+            eta = p.ref_eta[:-1, 2 * j : 2 * j + 2]  # the last row is the reference at rest
+            amp = np.hypot(eta[:, 0], eta[:, 1] / w)
+            out.append(amp[-1] / amp.max())
+        ratios[shaper] = out
+    assert max(ratios["ZVD"]) < 0.1
+    assert min(ratios[None]) > 0.3
+    # and the reference starts from rest and ends there (drive targets, zero modal state)
+    assert np.all(p.ref_eta[0] == 0.0) and np.all(p.ref_eta[-1] == 0.0)
+    np.testing.assert_allclose(p.ref_err[-1], 0.0, atol=1e-9)
+
+
+def test_lqr_rejects_an_unknown_reference_shaper():
+    with pytest.raises(ValueError, match="reference_shaper"):
+        LQRPolicy(reference_shaper="ZVDD")
+
+
 def _lqr_episode(env, seed: int) -> dict:
     """Run the LQR on one episode of ``env`` until it ends; the last step's info."""
     obs, info = env.reset(seed=seed)
@@ -243,8 +313,8 @@ def _lqr_episode(env, seed: int) -> dict:
 def test_lqr_transports_with_less_sway_than_trapezoid(seed):
     """Training-range episodes: the LQR arrives (env success) with little residual sway.
 
-    Measured (seeds 0, 1, 2): LQR arrives after 41.8 / 57.7 / 47.1 s with
-    info["sway_m"] 0.013 / 0.019 / 0.010 m; the trapezoid (16.0 / 26.7 / 24.2 s)
+    Measured (seeds 0, 1, 2): LQR arrives (end of the hold) after 40.3 / 49.6 / 40.2 s
+    with info["sway_m"] 0.007 / 0.021 / 0.011 m; the trapezoid (16.0 / 26.7 / 24.2 s)
     leaves 0.74 / 3.73 / 2.79 m (mean over 10 s after its profile).
     """
     env = gym.make("crane_env/CraneTransport-v0", max_episode_steps=1500)
