@@ -4,7 +4,7 @@
 * :class:`ShaperPolicy`: ZV, ZVD, EI input shapers on the trapezoids, designed on
   the rigid pendulum frequency or on the elastic model's modal frequencies.
 * :class:`LQRPolicy`: gain-scheduled LQR on the shared linearisation, tracking a
-  trapezoidal reference.
+  ZVD-shaped trapezoid reference and the swing it causes (two-degree-of-freedom).
 
 :func:`baseline_policies` returns one of each (the evaluation's default set);
 :func:`make_baseline` builds one by name (``"trapezoid"``, ``"ZV-rigid"``, ...,

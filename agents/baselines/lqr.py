@@ -1,4 +1,4 @@
-"""Gain-scheduled LQR on the shared linearisation, tracking a trapezoidal reference.
+"""Gain-scheduled LQR on the shared linearisation, tracking a shaped reference and its swing.
 
 Design model
 ------------
@@ -298,7 +298,7 @@ def closed_loop(
 
 
 class LQRPolicy:
-    """Gain-scheduled discrete LQR tracking a trapezoidal reference (see module docstring).
+    """Gain-scheduled discrete LQR tracking a shaped reference and its swing (module docstring).
 
     Parameters
     ----------
