@@ -293,6 +293,23 @@ def test_lqr_shaped_reference_ends_with_the_pendulum_at_rest():
     np.testing.assert_allclose(p.ref_err[-1], 0.0, atol=1e-9)
 
 
+def test_lqr_schedule_interpolates_arrays_as_scalars():
+    """``scheduled`` on arrays of operating points (the modal reference's path) gives
+    each point's scalar interpolation, clamped outside the grid, for every key."""
+    env = gym.make("crane_env/CraneTransport-v0")
+    env.reset(seed=3)
+    p = LQRPolicy()
+    p.reset(context_from_env(env))
+    xs = np.array([p.nodes_x[0] - 1.0, *np.linspace(p.nodes_x[0], p.nodes_x[-1], 4)])
+    ls = np.array([*np.linspace(p.nodes_l[0], p.nodes_l[-1], 4), p.nodes_l[-1] + 2.0])
+    many = p.scheduled(xs, ls)
+    for i, (x, l) in enumerate(zip(xs, ls, strict=True)):
+        one = p.scheduled(float(x), float(l))
+        for k in p.schedule:
+            np.testing.assert_allclose(many[k][i], one[k], rtol=1e-14, atol=1e-300)
+    np.testing.assert_array_equal(p.scheduled(xs[0], ls[-1])["K"], p.schedule["K"][0, -1])
+
+
 def test_lqr_rejects_an_unknown_reference_shaper():
     with pytest.raises(ValueError, match="reference_shaper"):
         LQRPolicy(reference_shaper="ZVDD")

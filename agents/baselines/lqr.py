@@ -240,6 +240,25 @@ def radial_separated(
     return True
 
 
+def _cell(nodes: np.ndarray, v: float | np.ndarray) -> tuple:
+    """Lower and upper grid index and the fraction between them of ``v`` in ``nodes``
+    (clamped to the grid; a single node: 0, 0, 0). Scalars in, scalars out (the
+    per-step path); arrays elementwise."""
+    if np.ndim(v) == 0:
+        if len(nodes) == 1:
+            return 0, 0, 0.0
+        v = min(max(float(v), nodes[0]), nodes[-1])
+        i = int(min(np.searchsorted(nodes, v, side="right") - 1, len(nodes) - 2))
+        return i, i + 1, (v - nodes[i]) / (nodes[i + 1] - nodes[i])
+    v = np.asarray(v, float)
+    if len(nodes) == 1:
+        z = np.zeros(v.shape, int)
+        return z, z, np.zeros(v.shape)
+    v = np.clip(v, nodes[0], nodes[-1])
+    i = np.minimum(np.searchsorted(nodes, v, side="right") - 1, len(nodes) - 2)
+    return i, i + 1, (v - nodes[i]) / (nodes[i + 1] - nodes[i])
+
+
 def discretise(A: np.ndarray, B: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray]:
     """Zero-order-hold discretisation at the control period ``T`` [s]."""
     n, m = B.shape
@@ -508,30 +527,34 @@ class LQRPolicy:
         """
         n = len(table)
         out = np.zeros((n + 1, self.schedule["Ao"].shape[-1]))
-        if not self.modal_reference:
+        if not self.modal_reference or n < 2:
             return out
+        d = self.scheduled(pos[: n - 1, 1], pos[: n - 1, 2], keys=("Ao", "Bo"))
+        forced = np.einsum("kij,kj->ki", d["Bo"], table[: n - 1])
         for k in range(n - 1):
-            d = self.scheduled(pos[k, 1], pos[k, 2])
-            out[k + 1] = d["Ao"] @ out[k] + d["Bo"] @ table[k]
+            out[k + 1] = d["Ao"][k] @ out[k] + forced[k]
         return out
 
     # ------------------------------------------------------------------- act
-    def scheduled(self, x_tr: float, l: float) -> dict[str, np.ndarray]:
-        """Design matrices interpolated bilinearly at (x_tr, l) [m] (clamped to the grid)."""
+    def scheduled(
+        self, x_tr: float | np.ndarray, l: float | np.ndarray, keys: tuple[str, ...] | None = None
+    ) -> dict[str, np.ndarray]:
+        """Design matrices interpolated bilinearly at (x_tr, l) [m] (clamped to the grid).
 
-        def cell(nodes: np.ndarray, v: float) -> tuple[int, int, float]:
-            if len(nodes) == 1:
-                return 0, 0, 0.0
-            v = min(max(v, nodes[0]), nodes[-1])
-            i = int(min(np.searchsorted(nodes, v, side="right") - 1, len(nodes) - 2))
-            return i, i + 1, (v - nodes[i]) / (nodes[i + 1] - nodes[i])
-
-        i0, i1, a = cell(self.nodes_x, x_tr)
-        j0, j1, b = cell(self.nodes_l, l)
+        ``x_tr``, ``l`` scalars, or arrays of one shape ``s``: every matrix then gets
+        the leading shape ``s``. ``keys``: only these entries of the schedule.
+        """
+        i0, i1, a = _cell(self.nodes_x, x_tr)
+        j0, j1, b = _cell(self.nodes_l, l)
+        w = [(1 - a) * (1 - b), a * (1 - b), (1 - a) * b, a * b]
+        scalar = np.ndim(a) == 0 and np.ndim(b) == 0
         out = {}
-        for k, G in self.schedule.items():
-            out[k] = ((1 - a) * (1 - b) * G[i0, j0] + a * (1 - b) * G[i1, j0]
-                      + (1 - a) * b * G[i0, j1] + a * b * G[i1, j1])  # fmt: skip
+        for k in keys or self.schedule:
+            G = self.schedule[k]
+            # array weights broadcast over the matrix axes
+            c = w if scalar else [wi[(...,) + (None,) * (G.ndim - 2)] for wi in w]
+            out[k] = (c[0] * G[i0, j0] + c[1] * G[i1, j0]
+                      + c[2] * G[i0, j1] + c[3] * G[i1, j1])  # fmt: skip
         return out
 
     def act(self, obs: np.ndarray, info: dict) -> np.ndarray:
