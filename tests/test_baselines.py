@@ -268,29 +268,64 @@ def test_lqr_shaped_reference_ends_with_the_pendulum_at_rest():
     """The ZVD-shaped reference leaves the design model's pendulum modes (nearly) at rest
     when it ends, so that the reference's return to zero swing there is consistent;
     unshaped, they keep a swing of the order of their peak. Amplitude of each pendulum
-    mode ``sqrt(eta^2 + (deta / omega)^2)`` at the reference's last step relative to its
-    peak: measured 3.5 % (slewing) and 2.6 % (radial) shaped (ZVD residual for the
-    frequency change over the trolley's 30 -> 10 m), 48 % and 100 % unshaped."""
+    mode ``sqrt(eta^2 + (deta / omega)^2)`` after the reference's last acceleration
+    relative to its peak: measured 3.5 % (slewing: ZVD residual for the slewing pendulum's
+    frequency change as the trolley moves 30 -> 10 m) and 0.0 % (radial: its frequency
+    hardly moves) shaped, 48 % and 100 % unshaped."""
     env = gym.make("crane_env/CraneTransport-v0", randomization=TWO_DOF_MOVE)
     env.reset(seed=0)
     ctx = context_from_env(env)
-    ratios = {}
+    res = modal_analysis(ctx.model, float(ctx.target[1]), float(ctx.target[2]), check=False)
+    ratios, policies = {}, {}
     for shaper in ("ZVD", None):
         p = LQRPolicy(reference_shaper=shaper)
         p.reset(ctx)
-        res = modal_analysis(ctx.model, float(ctx.target[1]), float(ctx.target[2]), check=False)
+        n = len(p.ref_acc)
+        # the state after the last reference step (the policy's last row is the target at rest)
+        d = p.scheduled(ctx.target[1], ctx.target[2])
+        eta = np.vstack([p.ref_eta[:n], d["Ao"] @ p.ref_eta[n - 1] + d["Bo"] @ p.ref_acc[n - 1]])
         out = []
         for j, direction in enumerate(("slewing", "radial")):
             w = res.omega[res.modes(direction=direction, kind="pendulum")[0]]
-            eta = p.ref_eta[:-1, 2 * j : 2 * j + 2]  # the last row is the reference at rest
-            amp = np.hypot(eta[:, 0], eta[:, 1] / w)
+            amp = np.hypot(eta[:, 2 * j], eta[:, 2 * j + 1] / w)
             out.append(amp[-1] / amp.max())
-        ratios[shaper] = out
+        ratios[shaper], policies[shaper] = out, p
     assert max(ratios["ZVD"]) < 0.1
     assert min(ratios[None]) > 0.3
-    # and the reference starts from rest and ends there (drive targets, zero modal state)
+    p = policies["ZVD"]  # starts from rest, ends on the drive targets at rest
     assert np.all(p.ref_eta[0] == 0.0) and np.all(p.ref_eta[-1] == 0.0)
     np.testing.assert_allclose(p.ref_err[-1], 0.0, atol=1e-9)
+    np.testing.assert_allclose(p.ref_vel[-1], 0.0, atol=1e-12)
+    assert len(p.ref_acc) > len(policies[None].ref_acc)  # the shaper lengthens the move
+
+
+def test_lqr_modal_reference_is_the_design_models_response():
+    """At a fixed trolley position and rope length (slew only: a one-node schedule) the
+    modal reference is the zero-order-hold response of the continuous reduced model
+    (``reduced_model``) to the reference accelerations, row k at control instant k,
+    integrated independently by ``scipy.signal.cont2discrete`` (matrix exponential); a
+    shift by one step would differ by the modes' change per step (up to 5 % of the peak)."""
+    import scipy.signal as sig
+
+    from agents.baselines.lqr import reduced_model
+
+    env = gym.make("crane_env/CraneTransport-v0", randomization=ISSUE_POINT)
+    env.reset(seed=0)
+    ctx = context_from_env(env)
+    p = LQRPolicy()
+    p.reset(ctx)
+    assert p.nodes_x.size == 1 and p.nodes_l.size == 1
+    x, l, T = float(p.nodes_x[0]), float(p.nodes_l[0]), ctx.control_period
+    A, B, *_ = reduced_model(ctx.model, x, l, True, None, p.radial_observer)
+    Ad, Bd, *_ = sig.cont2discrete((A, B, np.eye(len(A)), np.zeros((len(A), 3))), T, "zoh")
+    n = len(p.ref_acc)
+    z = np.zeros((n, len(A)))
+    for k in range(n - 1):
+        z[k + 1] = Ad @ z[k] + Bd @ p.ref_acc[k]
+    peak = np.abs(z[:, 6:]).max()
+    np.testing.assert_allclose(p.ref_eta[:n], z[:, 6:], rtol=0, atol=1e-9 * peak)
+    # the reference drive errors are the double integrators' part of the same response
+    np.testing.assert_allclose(p.ref_err[:n] - p.ref_err[0], z[:, 0:3], atol=1e-9)
 
 
 def test_lqr_schedule_interpolates_arrays_as_scalars():

@@ -68,8 +68,8 @@ along the reference's trolley position and rope length). The feedback then
 acts on the deviation from a swing the reference is meant to have, instead
 of fighting it: with a zero pendulum reference the LQR held the payload back
 during acceleration, fell behind the reference and overshot the target
-(held-out episode 5004: 1.8 m trolley, 0.19 rad slewing overshoot; arrival
-40 s after the reference ended). The shaped reference ends with the
+(held-out episode 5004: 1.8 m trolley, 0.19 rad slewing overshoot; arrival,
+the start of the hold, 38 s after the reference ended). The shaped reference ends with the
 pendulum (nearly) at rest, where ``z_ref`` returns to zero. Measured on 12
 fresh episodes per range (seeds 5000-5011), mean transport time / residual
 sway: 41.1 s / 31 mm -> 36.6 s / 25 mm (training range), 53.7 s / 34 mm ->
