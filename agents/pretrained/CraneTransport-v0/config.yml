@@ -1,4 +1,4 @@
-n_timesteps: 1000000
+n_timesteps: 800000
 n_envs: 8
 normalize: true
 env_kwargs:
