@@ -22,12 +22,14 @@ default:
 crane_env/CraneTransport-v0:
   n_timesteps: 400000
   # residual agent on the gain-scheduled LQR (agents/residual.py): the crane gets
-  # clip(a_LQR + 0.5 a_RL); a zero residual is the LQR itself. (`fade: [0.3, 0.6]`
+  # clip(a_LQR + 0.25 a_RL); a zero residual is the LQR itself. Scale 0.25 since
+  # 2026-12-13: on the LQR with the shaped reference, 0.5 drifted 4 s slower by the
+  # end of training (docs/evaluation/validation/README.md). (`fade: [0.3, 0.6]`
   # hands the last 0.3 m to the LQR alone; tried, not better on validation seeds)
-  residual: {base: LQR, scale: 0.5}
+  residual: {base: LQR, scale: 0.25}
   policy_kwargs:
     net_arch: [128, 128]
-    log_std_init: -2.0     # exploration std 0.14 x scale 0.5 = 7 % of full-scale action
+    log_std_init: -2.0     # exploration std 0.14 x scale 0.25 = 3.4 % of full-scale action
   env_kwargs:
     # what the evaluation measures: the sway left at arrival (20 per 0.1 m)
     reward_weights: {arrival_sway: 20.0}

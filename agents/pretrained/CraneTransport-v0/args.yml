@@ -8,7 +8,7 @@ eval_episodes: null
 eval_freq: null
 final_eval_episodes: 10
 hyperparams: None
-log_folder: /tmp/runs5/t1
+log_folder: /tmp/runs5/w0
 n_envs: null
 n_timesteps: 800000
 no_final_eval: true
@@ -16,5 +16,6 @@ no_progress: true
 num_env_runners: null
 resume: false
 save_freq: null
-seed: 1
-set: null
+seed: 0
+set:
+- residual.scale:0.25

@@ -9,7 +9,7 @@ eval_episodes: 8
 save_freq: 40000
 residual:
   base: LQR
-  scale: 0.5
+  scale: 0.25
 policy: MlpPolicy
 n_steps: 256
 batch_size: 256
