@@ -46,20 +46,28 @@ RESIDUAL_WINDOW_S = 20.0  # [s] simulated after the episode to measure residual 
 
 
 class SB3Policy:
-    """A trained stable-baselines3 policy from a run folder (model + VecNormalize statistics)."""
+    """A trained stable-baselines3 policy from a run folder (model + VecNormalize statistics).
+
+    ``which="best"`` loads ``best_model.zip`` with ``best_vecnormalize.pkl`` (the
+    ``EvalCallback``'s best), falling back to ``final_model.zip`` with
+    ``vecnormalize.pkl`` where there is no best model (the shipped transport agent
+    is a final model); ``which="final"`` loads the final one. ``model_file``: the
+    model actually loaded.
+    """
 
     def __init__(
         self, folder: str | os.PathLike, name: str | None = None, which: str = "best"
     ) -> None:
         folder = Path(folder)
         path = folder / ("best_model.zip" if which == "best" else "final_model.zip")
-        if not path.exists():
+        if not path.exists():  # no EvalCallback best (or a shipped final model only)
             path = folder / "final_model.zip"
         if not path.exists():
             raise FileNotFoundError(f"no best_model.zip or final_model.zip in {folder}")
         algo = _algo_of(folder)
         from stable_baselines3 import PPO, SAC, TD3
 
+        self.model_file = path  # the model actually loaded
         self.model = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo].load(path, device="cpu")
         self.obs_rms = None
         vn = folder / "vecnormalize.pkl"

@@ -206,3 +206,21 @@ def test_evaluate_cli_compare(tmp_path, capsys):
     dup = ["--policies", "LQR", "LQR", "--episodes", "1", "--ranges", "train"]
     assert evaluate.main(dup) == 2  # duplicate names
     assert "share the name" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("env_id", ["CraneTransport-v0", "CraneSwayDamping-v0"])
+def test_pretrained_policy_ships_with_its_record(env_id):
+    """Each registered task's shipped policy loads (the model its folder has: the
+    transport agent is a final model, the sway-damping one an EvalCallback best) and
+    carries its training record: the command line, seed, steps and wall time."""
+    from agents.evaluate import PRETRAINED, SB3Policy
+
+    folder = PRETRAINED / env_id
+    pol = SB3Policy(folder)
+    assert pol.model_file.parent == folder and pol.model_file.exists()
+    assert pol.residual is not None  # both are residual agents on the LQR
+    cmd = (folder / "command.txt").read_text()
+    assert "train.py" in cmd and env_id in cmd
+    rec = json.loads((folder / "training.json").read_text())
+    assert rec["env"] == f"crane_env/{env_id}"
+    assert rec["num_timesteps"] > 0 and rec["wall_time_s"] > 0 and f"--seed {rec['seed']}" in cmd
