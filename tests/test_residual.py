@@ -164,11 +164,16 @@ def test_wrapper_forwards_reset_infos():
 
 
 def test_shipped_transport_agent_is_a_residual_on_the_lqr():
-    """The shipped policy loads as a residual agent and arrives in a documented episode."""
+    """The shipped policy loads as a residual agent with the residual block of this
+    repository's ``ppo.yml`` and arrives in a documented episode."""
+    import yaml
+
     from agents.evaluate import PRETRAINED, SB3Policy, run_episode
 
     pol = SB3Policy(PRETRAINED / "CraneTransport-v0")
-    assert pol.residual is not None and pol.residual.spec == ResidualSpec("LQR", 0.5)
+    hp = yaml.safe_load((PRETRAINED.parent / "hyperparams" / "ppo.yml").read_text())
+    spec = ResidualSpec.from_config(hp[ENV]["residual"])
+    assert pol.residual is not None and pol.residual.spec == spec == ResidualSpec("LQR", 0.25)
     env = gym.make(ENV, **pol.env_kwargs)
     n_obs = env.observation_space.shape[0] + 3
     assert pol.obs_rms.mean.shape == (n_obs,)
