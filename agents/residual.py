@@ -15,6 +15,13 @@ three more entries than the env's). The base controller's observer is told
 the action actually applied (``applied``), so its pendulum estimate stays
 right whatever the agent adds.
 
+With ``base_state`` the agent also observes the base controller's own view of
+the crane (:meth:`agents.baselines.lqr.LQRPolicy.state_features`): its tracking
+errors, the time left on its reference and its filtered modal state. The
+rope angles the env reports carry 2e-3 rad of noise, which is 40 mm of payload
+sway on a 20 m rope, about the sway the LQR leaves at arrival; a memoryless
+policy cannot filter that, the LQR's Kalman filter does.
+
 Optionally the authority fades out near the target: with ``fade = (d_in,
 d_out)`` [m] the residual is multiplied by ``clip((d - d_in) / (d_out - d_in),
 0, 1)``, ``d`` the distance of the drives from their target as the
@@ -63,11 +70,15 @@ class ResidualSpec:
         ``(d_in, d_out)`` [m], ``0 <= d_in < d_out``: the authority fades linearly
         from full at ``d_out`` to zero at ``d_in`` from the target (module
         docstring); None: full authority everywhere.
+    base_state
+        The agent also observes the base controller's state estimate (module
+        docstring), :data:`agents.baselines.lqr.N_STATE_FEATURES` more entries.
     """
 
     base: str = "LQR"
     scale: float = 0.5
     fade: tuple[float, float] | None = None
+    base_state: bool = False
 
     def __post_init__(self) -> None:
         if self.base not in RESIDUAL_BASES:
@@ -90,6 +101,16 @@ class ResidualSpec:
                     f"got {f!r}"
                 )
             object.__setattr__(self, "fade", (float(f[0]), float(f[1])))
+        if not isinstance(self.base_state, (bool, np.bool_)):
+            raise ValueError(f"residual.base_state must be true or false, got {self.base_state!r}")
+        object.__setattr__(self, "base_state", bool(self.base_state))
+
+    @property
+    def n_extra(self) -> int:
+        """Entries the agent's observation has beyond the env's."""
+        from agents.baselines.lqr import N_STATE_FEATURES
+
+        return 3 + (N_STATE_FEATURES if self.base_state else 0)
 
     @classmethod
     def from_config(cls, spec: Any) -> ResidualSpec | None:
@@ -98,10 +119,11 @@ class ResidualSpec:
             return None
         if not isinstance(spec, dict):
             raise ValueError(f"residual: expected a mapping {{base, scale}}, got {spec!r}")
-        unknown = set(spec) - {"base", "scale", "fade"}
+        unknown = set(spec) - {"base", "scale", "fade", "base_state"}
         if unknown:
             raise ValueError(
-                f"residual: unknown key(s) {sorted(unknown)}; expected base, scale (and fade)"
+                f"residual: unknown key(s) {sorted(unknown)}; expected base, scale "
+                "(and fade, base_state)"
             )
         missing = {"base", "scale"} - set(spec)
         if missing:
@@ -109,12 +131,14 @@ class ResidualSpec:
         return cls(**spec)
 
     def to_config(self) -> dict[str, Any]:
-        """The mapping stored in ``config.yml`` (``fade`` only when set)."""
+        """The mapping stored in ``config.yml`` (``fade`` and ``base_state`` only when set)."""
         out = asdict(self)
         if self.fade is None:
             del out["fade"]
         else:
             out["fade"] = list(self.fade)
+        if not self.base_state:
+            del out["base_state"]
         return out
 
 
@@ -154,14 +178,20 @@ class ResidualController:
         self.base.reset(context)
 
     def observe(self, obs: np.ndarray, info: dict) -> np.ndarray:
-        """The agent's observation: ``obs`` followed by the base command for it."""
+        """The agent's observation: ``obs`` followed by the base command for it (and, with
+        ``base_state``, the base controller's state features)."""
         self.base_action = np.asarray(self.base.act(obs, info), dtype=np.float32)
-        if not np.all(np.isfinite(self.base_action)):
+        parts = [np.asarray(obs, dtype=np.float32), self.base_action]
+        if self.spec.base_state:
+            parts.append(np.asarray(self.base.state_features(), dtype=np.float32))
+        out = np.concatenate(parts)
+        if not np.all(np.isfinite(out[len(parts[0]) :])):
             raise FloatingPointError(
-                f"residual base controller {self.spec.base} returned {self.base_action}"
+                f"residual base controller {self.spec.base} returned a non-finite command "
+                f"or state: {out[len(parts[0]) :]}"
             )
         self.authority = fade_factor(self.spec.fade, obs)
-        return np.concatenate([np.asarray(obs, dtype=np.float32), self.base_action])
+        return out
 
     def combine(self, residual: np.ndarray) -> np.ndarray:
         """Action to apply for the agent's ``residual``; tells the base controller."""
@@ -172,13 +202,15 @@ class ResidualController:
         return a
 
 
-def residual_observation_space(space):
-    """The env's observation box extended by the three base-command entries in [-1, 1]."""
+def residual_observation_space(space, spec: ResidualSpec | None = None):
+    """The env's observation box extended by the three base-command entries in [-1, 1]
+    (and, with ``spec.base_state``, the unbounded base-state features)."""
     from gymnasium import spaces
 
-    low = np.concatenate([space.low, -np.ones(3, np.float32)]).astype(np.float32)
-    high = np.concatenate([space.high, np.ones(3, np.float32)]).astype(np.float32)
-    return spaces.Box(low, high, dtype=np.float32)
+    n_state = 0 if spec is None else spec.n_extra - 3
+    low = np.concatenate([space.low, -np.ones(3), np.full(n_state, -np.inf)])
+    high = np.concatenate([space.high, np.ones(3), np.full(n_state, np.inf)])
+    return spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
 
 
 def ResidualVecEnv(venv, spec: ResidualSpec):  # noqa: N802 - class factory (SB3 is optional)
@@ -195,7 +227,7 @@ def ResidualVecEnv(venv, spec: ResidualSpec):  # noqa: N802 - class factory (SB3
             if not hasattr(venv, "inner"):
                 raise TypeError("ResidualVecEnv needs the adapter of make_sb3_vec_env")
             super().__init__(venv, observation_space=residual_observation_space(
-                venv.observation_space))  # fmt: skip
+                venv.observation_space, spec))  # fmt: skip
             self.residual_spec = spec
             self.controllers = [ResidualController(spec) for _ in range(venv.num_envs)]
             self._applied = np.zeros((venv.num_envs, 3), dtype=np.float32)

@@ -112,6 +112,12 @@ OBS_PHID = (10, 11)  # phi_x_dot, phi_y_dot [rad/s]
 OBS_XTR, OBS_L = 2, 5
 #: |predicted rope angle or rate| [rad, rad/s] beyond which the observer has diverged
 OBSERVER_BOUND = 10.0
+#: modal coordinates :meth:`LQRPolicy.state_features` has room for: the two pendulum
+#: modes and at most three observer modes (slewing torsion and double pendulum, radial
+#: double pendulum)
+MAX_MODAL = 5
+#: length of :meth:`LQRPolicy.state_features`
+N_STATE_FEATURES = 7 + 4 * MAX_MODAL
 #: the radial double pendulum joins the observer only where it stays below this share of
 #: the next radial mode's frequency (heavy payloads lift it into the jib's radial bending)
 RADIAL_SEPARATION = 0.8
@@ -391,6 +397,7 @@ class LQRPolicy:
         self.rate_noise = float(rate_noise)
         self.observer_modes = bool(observer_modes)
         self._k = 0
+        self._last: tuple | None = None  # what state_features() reports (set by act())
 
     # ---------------------------------------------------------------- design
     def weights(self, x_tr: float, L: float, m: int = 2) -> tuple[np.ndarray, np.ndarray]:
@@ -513,6 +520,8 @@ class LQRPolicy:
         self.eta = np.zeros(self.schedule["Ao"].shape[-1])
         self.observer_resets = 0  # restarts of a diverged observer in this episode
         self._post = None  # (posterior eta, Ao, Bo) of the last act(), for applied()
+        self._last = None
+        self._T = T
         self._k = 0
 
     def modal_response(self, table: np.ndarray, pos: np.ndarray) -> np.ndarray:
@@ -585,8 +594,44 @@ class LQRPolicy:
         u = a_ref - d["K"] @ z
         action = np.clip(u / self._a_max, -1.0, 1.0).astype(np.float32)  # as the env receives it
         self._post = (eta, d["Ao"], d["Bo"])
+        self._last = (z, self.ref_eta[kk], d["C"], max(n - k, 0) * self._T)
         self.eta = d["Ao"] @ eta + d["Bo"] @ (action * self._a_max)  # time update
         return action
+
+    def state_features(self) -> np.ndarray:
+        """The controller's view of the crane at the last :meth:`act`, as a fixed-size vector.
+
+        For a residual agent (:mod:`agents.residual`, ``base_state``): the rope
+        angles it observes are noisy (2e-3 rad, 40 mm of sway on a 20 m rope), the
+        filtered estimate is not. (:data:`N_STATE_FEATURES`,) entries:
+
+        - ``[0:6]`` tracking errors ``z[0:6]``: drive positions and speeds minus the
+          reference [rad, m, m, rad/s, m/s, m/s];
+        - ``[6]`` time until the reference ends [s] (0 after it);
+        - ``[7 : 7 + 2 MAX_MODAL]`` the estimated modal state ``(eta_k, deta_k)`` per
+          coordinate (pendulum modes, then observer modes), each scaled by its
+          rope-angle entry in its own direction: the rope angle [rad] and rate
+          [rad/s] the coordinate carries (independent of the mode's sign);
+        - ``[7 + 2 MAX_MODAL :]`` the same for the deviation from the modal
+          reference ``eta - eta_ref``.
+
+        Coordinates the episode's design does not have are zero.
+        """
+        if self._last is None:
+            raise RuntimeError("LQRPolicy.state_features() needs a preceding act() in this episode")
+        z, ref, C, left = self._last
+        m = (len(z) - 6) // 2
+        if m > MAX_MODAL:  # pragma: no cover - reduced_model has at most 5 coordinates
+            raise ValueError(f"{m} modal coordinates, state_features has room for {MAX_MODAL}")
+        g = np.where(np.abs(C[0, 0::2]) >= np.abs(C[2, 0::2]), C[0, 0::2], C[2, 0::2])
+        dev = z[6:].reshape(m, 2) * g[:, None]
+        est = dev + ref.reshape(m, 2) * g[:, None]
+        out = np.zeros(N_STATE_FEATURES)
+        out[0:6] = z[0:6]
+        out[6] = left
+        out[7 : 7 + 2 * m] = est.ravel()
+        out[7 + 2 * MAX_MODAL : 7 + 2 * MAX_MODAL + 2 * m] = dev.ravel()
+        return out
 
     def applied(self, action: np.ndarray) -> None:
         """Redo the observer's time update with the action actually applied.
