@@ -17,10 +17,10 @@ right whatever the agent adds.
 
 With ``base_state`` the agent also observes the base controller's own view of
 the crane (:meth:`agents.baselines.lqr.LQRPolicy.state_features`): its tracking
-errors, the time left on its reference and its filtered modal state. The
-rope angles the env reports carry 2e-3 rad of noise, which is 40 mm of payload
-sway on a 20 m rope, about the sway the LQR leaves at arrival; a memoryless
-policy cannot filter that, the LQR's Kalman filter does.
+errors, the time left on its reference and its filtered modal state, against
+the swing its reference intends. Without them a memoryless policy sees the
+LQR's command but not what the LQR is tracking: where its (time-based)
+reference is, and which part of the rope-angle swing it already means to have.
 
 Optionally the authority fades out near the target: with ``fade = (d_in,
 d_out)`` [m] the residual is multiplied by ``clip((d - d_in) / (d_out - d_in),

@@ -350,6 +350,54 @@ def test_lqr_rejects_an_unknown_reference_shaper():
         LQRPolicy(reference_shaper="ZVDD")
 
 
+def test_lqr_state_features_report_its_tracking_and_modal_state():
+    """``state_features``: tracking errors = observation - reference, the time left on the
+    reference, and each modal coordinate as the rope angle it carries (sign-free)."""
+    from agents.baselines.lqr import MAX_MODAL, N_STATE_FEATURES, OBS_ERR, OBS_VEL
+
+    env = gym.make("crane_env/CraneTransport-v0")
+    obs, info = env.reset(seed=4)
+    p = LQRPolicy()
+    p.reset(context_from_env(env))
+    with pytest.raises(RuntimeError, match="preceding act"):
+        p.state_features()
+    n, T = len(p.ref_acc), env.unwrapped.core.control_period
+    lefts = []
+    for k in range(n + 20):
+        a = p.act(obs, info)
+        f = p.state_features()
+        assert f.shape == (N_STATE_FEATURES,) and np.all(np.isfinite(f))
+        err = obs[list(OBS_ERR)] - p.ref_err[k if k < n else n]
+        err[0] = (err[0] + np.pi) % (2 * np.pi) - np.pi
+        np.testing.assert_allclose(f[0:3], err, atol=1e-12)
+        np.testing.assert_allclose(f[3:6], obs[list(OBS_VEL)] - p.ref_vel[min(k, n)], atol=1e-12)
+        lefts.append(f[6])
+        z, ref, C, _ = p._last
+        m = (len(z) - 6) // 2
+        # the rope angle [rad] and rate each coordinate carries in its own direction
+        for j in range(m):
+            row = 0 if abs(C[0, 2 * j]) >= abs(C[2, 2 * j]) else 2
+            dev = C[row, 2 * j] * z[6 + 2 * j], C[row + 1, 2 * j + 1] * z[7 + 2 * j]
+            est = (C[row, 2 * j] * (z[6 + 2 * j] + ref[2 * j]),
+                   C[row + 1, 2 * j + 1] * (z[7 + 2 * j] + ref[2 * j + 1]))  # fmt: skip
+            np.testing.assert_allclose(f[7 + 2 * j : 9 + 2 * j], est, rtol=1e-12, atol=1e-15)
+            o = 7 + 2 * MAX_MODAL + 2 * j
+            np.testing.assert_allclose(f[o : o + 2], dev, rtol=1e-12, atol=1e-15)
+        assert not f[7 + 2 * m : 7 + 2 * MAX_MODAL].any()  # absent coordinates are zero
+        obs, _, term, trunc, info = env.step(a)
+        assert not (term or trunc)
+    np.testing.assert_allclose(lefts[:n], T * np.arange(n, 0, -1), rtol=1e-12)
+    assert not np.any(lefts[n:])
+    assert np.abs(np.array(lefts)).max() > 10.0  # a reference of more than 10 s
+    # flipping the sign of a modal coordinate's basis leaves the features unchanged
+    z, ref, C, left = p._last
+    flip = np.ones(len(z) - 6)
+    flip[0:2] = -1.0
+    C2 = C * flip
+    p._last = (np.concatenate([z[:6], z[6:] * flip]), ref * flip, C2, left)
+    np.testing.assert_allclose(p.state_features(), f, rtol=1e-14, atol=1e-300)
+
+
 def _lqr_episode(env, seed: int) -> dict:
     """Run the LQR on one episode of ``env`` until it ends; the last step's info."""
     obs, info = env.reset(seed=seed)

@@ -69,6 +69,29 @@ def test_residual_observation_carries_the_base_command():
     assert venv.observation_space.contains(obs[0])
 
 
+def test_base_state_observation_is_the_lqr_state_and_keeps_the_closed_loop():
+    """With ``base_state`` the agent sees obs, base command and the LQR's state features;
+    a zero residual still reproduces the LQR bit for bit."""
+    from agents.baselines.lqr import N_STATE_FEATURES
+
+    spec = ResidualSpec(base_state=True)
+    venv = ResidualVecEnv(make_sb3_vec_env(ENV, n_envs=1, seed=7), spec)
+    obs = venv.reset()
+    inner = venv.venv.inner.single_observation_space.shape[0]
+    assert spec.n_extra == 3 + N_STATE_FEATURES
+    assert obs.shape == (1, inner + 3 + N_STATE_FEATURES) == (1, venv.observation_space.shape[0])
+    applied = []
+    for _ in range(60):
+        base = venv.controllers[0].base
+        np.testing.assert_array_equal(obs[0, inner + 3 :], base.state_features().astype(np.float32))
+        assert np.all(np.isfinite(obs)) and venv.observation_space.contains(obs[0])
+        venv.step_async(np.zeros((1, 3)))
+        obs, _, _, infos = venv.step_wait()
+        applied.append(infos[0]["applied_action"])
+    venv.close()
+    np.testing.assert_array_equal(np.array(applied), _lqr_actions(7, 60))
+
+
 def test_controller_and_wrapper_compose_the_same_nonzero_residual():
     """A deterministic non-zero residual: training wrapper and evaluation controller agree."""
     spec = ResidualSpec(scale=0.5)
@@ -126,6 +149,7 @@ def test_autoreset_redesigns_the_base_controller():
         ({"base": "LQR", "scale": 0.0}, r"scale must be a number in \(0, 2\]"),
         ({"base": "LQR", "scale": "big"}, "scale must be"),
         ({"bse": "LQR"}, "unknown key"),
+        ({"base": "LQR", "scale": 0.5, "base_state": "yes"}, "base_state must be true or false"),
         ([1, 2], "expected a mapping"),
     ],
 )
@@ -138,6 +162,10 @@ def test_residual_spec_round_trip():
     assert ResidualSpec.from_config(None) is None
     s = ResidualSpec.from_config({"base": "LQR", "scale": 0.25})
     assert ResidualSpec.from_config(s.to_config()) == s
+    assert "base_state" not in s.to_config()  # configs written before the option read the same
+    b = ResidualSpec.from_config({"base": "LQR", "scale": 0.25, "base_state": True})
+    assert b.base_state and b.to_config()["base_state"] is True
+    assert ResidualSpec.from_config(b.to_config()) == b
 
 
 def test_residual_spec_number_checks():

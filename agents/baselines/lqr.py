@@ -601,9 +601,9 @@ class LQRPolicy:
     def state_features(self) -> np.ndarray:
         """The controller's view of the crane at the last :meth:`act`, as a fixed-size vector.
 
-        For a residual agent (:mod:`agents.residual`, ``base_state``): the rope
-        angles it observes are noisy (2e-3 rad, 40 mm of sway on a 20 m rope), the
-        filtered estimate is not. (:data:`N_STATE_FEATURES`,) entries:
+        For a residual agent (:mod:`agents.residual`, ``base_state``), which sees
+        the observation but not the reference nor the filter. (:data:`N_STATE_FEATURES`,)
+        entries:
 
         - ``[0:6]`` tracking errors ``z[0:6]``: drive positions and speeds minus the
           reference [rad, m, m, rad/s, m/s, m/s];
