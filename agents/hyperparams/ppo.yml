@@ -35,7 +35,7 @@ crane_env/CraneTransport-v0:
     reward_weights: {arrival_sway: 20.0}
 
 crane_env/CraneSwayDamping-v0:
-  n_timesteps: 300000
+  n_timesteps: 500000     # the shipped agent's (agents/pretrained/CraneSwayDamping-v0/command.txt)
   residual: {base: LQR, scale: 0.5}   # as for transport: the agent corrects the LQR
   policy_kwargs:
     net_arch: [128, 128]
