@@ -22,6 +22,15 @@ the swing its reference intends. Without them a memoryless policy sees the
 LQR's command but not what the LQR is tracking: where its (time-based)
 reference is, and which part of the rope-angle swing it already means to have.
 
+With ``on: reference`` the agent acts on the LQR's reference instead: the
+same ``s a_RL`` is applied, and the LQR's reference is shifted by it
+(:meth:`agents.baselines.lqr.LQRPolicy.shift_reference`: an offset driven by
+``s a_RL`` that returns to the nominal reference by itself), so the LQR tracks
+the shifted reference and its swing instead of pulling the crane back to the
+nominal one. An additive residual that, say, moves the trolley inwards to
+catch a swing is otherwise cancelled by the LQR's tracking within its
+bandwidth. The agent then also observes the offset and its rate (6 entries).
+
 Optionally the authority fades out near the target: with ``fade = (d_in,
 d_out)`` [m] the residual is multiplied by ``clip((d - d_in) / (d_out - d_in),
 0, 1)``, ``d`` the distance of the drives from their target as the
@@ -54,6 +63,8 @@ from agents.policy import EpisodeContext, context_from_episode
 
 #: Base controllers a residual agent can correct (names of :mod:`agents.baselines`).
 RESIDUAL_BASES = ("LQR",)
+#: What the residual acts on: the drive command, or the base controller's reference.
+RESIDUAL_ON = ("action", "reference")
 
 
 @dataclass(frozen=True)
@@ -73,12 +84,17 @@ class ResidualSpec:
     base_state
         The agent also observes the base controller's state estimate (module
         docstring), :data:`agents.baselines.lqr.N_STATE_FEATURES` more entries.
+    on
+        ``"action"``: the residual adds to the drive command; ``"reference"``: it
+        also shifts the base controller's reference (module docstring), and the
+        agent observes the shift (6 more entries).
     """
 
     base: str = "LQR"
     scale: float = 0.5
     fade: tuple[float, float] | None = None
     base_state: bool = False
+    on: str = "action"
 
     def __post_init__(self) -> None:
         if self.base not in RESIDUAL_BASES:
@@ -104,13 +120,17 @@ class ResidualSpec:
         if not isinstance(self.base_state, (bool, np.bool_)):
             raise ValueError(f"residual.base_state must be true or false, got {self.base_state!r}")
         object.__setattr__(self, "base_state", bool(self.base_state))
+        if self.on not in RESIDUAL_ON:
+            raise ValueError(f"residual.on must be one of {list(RESIDUAL_ON)}, got {self.on!r}")
 
     @property
     def n_extra(self) -> int:
         """Entries the agent's observation has beyond the env's."""
         from agents.baselines.lqr import N_STATE_FEATURES
 
-        return 3 + (N_STATE_FEATURES if self.base_state else 0)
+        return 3 + (N_STATE_FEATURES if self.base_state else 0) + (
+            6 if self.on == "reference" else 0
+        )
 
     @classmethod
     def from_config(cls, spec: Any) -> ResidualSpec | None:
@@ -119,11 +139,11 @@ class ResidualSpec:
             return None
         if not isinstance(spec, dict):
             raise ValueError(f"residual: expected a mapping {{base, scale}}, got {spec!r}")
-        unknown = set(spec) - {"base", "scale", "fade", "base_state"}
+        unknown = set(spec) - {"base", "scale", "fade", "base_state", "on"}
         if unknown:
             raise ValueError(
                 f"residual: unknown key(s) {sorted(unknown)}; expected base, scale "
-                "(and fade, base_state)"
+                "(and fade, base_state, on)"
             )
         missing = {"base", "scale"} - set(spec)
         if missing:
@@ -131,7 +151,8 @@ class ResidualSpec:
         return cls(**spec)
 
     def to_config(self) -> dict[str, Any]:
-        """The mapping stored in ``config.yml`` (``fade`` and ``base_state`` only when set)."""
+        """The mapping stored in ``config.yml`` (``fade``, ``base_state`` and ``on`` only
+        when not the default)."""
         out = asdict(self)
         if self.fade is None:
             del out["fade"]
@@ -139,6 +160,8 @@ class ResidualSpec:
             out["fade"] = list(self.fade)
         if not self.base_state:
             del out["base_state"]
+        if self.on == "action":
+            del out["on"]
         return out
 
 
@@ -184,6 +207,8 @@ class ResidualController:
         parts = [np.asarray(obs, dtype=np.float32), self.base_action]
         if self.spec.base_state:
             parts.append(np.asarray(self.base.state_features(), dtype=np.float32))
+        if self.spec.on == "reference":
+            parts.append(np.asarray(self.base.shift.ravel(), dtype=np.float32))
         out = np.concatenate(parts)
         if not np.all(np.isfinite(out[len(parts[0]) :])):
             raise FloatingPointError(
@@ -199,12 +224,14 @@ class ResidualController:
         s = self.spec.scale * self.authority
         a = np.clip(self.base_action + s * r, -1.0, 1.0).astype(np.float32)
         self.base.applied(a)
+        if self.spec.on == "reference":
+            self.base.shift_reference(s * r * self.base._a_max)
         return a
 
 
 def residual_observation_space(space, spec: ResidualSpec | None = None):
     """The env's observation box extended by the three base-command entries in [-1, 1]
-    (and, with ``spec.base_state``, the unbounded base-state features)."""
+    (and the unbounded base-state features and reference shift the spec asks for)."""
     from gymnasium import spaces
 
     n_state = 0 if spec is None else spec.n_extra - 3

@@ -118,6 +118,10 @@ OBSERVER_BOUND = 10.0
 MAX_MODAL = 5
 #: length of :meth:`LQRPolicy.state_features`
 N_STATE_FEATURES = 7 + 4 * MAX_MODAL
+#: natural frequency [rad/s] and damping ratio of the reference shift's return to the
+#: nominal reference (:meth:`LQRPolicy.shift_reference`): critically damped, a shift
+#: left alone is back within 2 % after about 15 s
+SHIFT_OMEGA, SHIFT_ZETA = 0.4, 1.0
 #: the radial double pendulum joins the observer only where it stays below this share of
 #: the next radial mode's frequency (heavy payloads lift it into the jib's radial bending)
 RADIAL_SEPARATION = 0.8
@@ -523,6 +527,10 @@ class LQRPolicy:
         self._last = None
         self._T = T
         self._k = 0
+        # reference shift (shift_reference): drive offsets [rad, m, m], their rates and
+        # the modal response to them; all zero unless a residual agent shifts the reference
+        self.shift = np.zeros((2, 3))
+        self.shift_eta = np.zeros_like(self.eta)
 
     def modal_response(self, table: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """Modal reference: the design model's modes driven by the reference (module docstring).
@@ -574,6 +582,9 @@ class LQRPolicy:
         n = len(self.ref_acc)
         kk = min(k, n)
         a_ref = self.ref_acc[k] if k < n else np.zeros(3)
+        shifted = self.shift.any() or self.shift_eta.any()
+        if shifted:  # the shift's own return to the nominal reference (shift_reference)
+            a_ref = a_ref + self._shift_return()
         d = self.scheduled(o[OBS_XTR], o[OBS_L])
         y = np.array([o[OBS_PHI[0]] - d["phi0"][0], o[OBS_PHID[0]],
                       o[OBS_PHI[1]] - d["phi0"][1], o[OBS_PHID[1]]])  # fmt: skip
@@ -591,12 +602,52 @@ class LQRPolicy:
         z[0] = (z[0] + np.pi) % (2.0 * np.pi) - np.pi
         z[3:6] = o[list(OBS_VEL)] - self.ref_vel[kk]
         z[6:] = eta - self.ref_eta[kk]
+        if shifted:
+            z[0:3] -= self.shift[0]
+            z[0] = (z[0] + np.pi) % (2.0 * np.pi) - np.pi
+            z[3:6] -= self.shift[1]
+            z[6:] -= self.shift_eta
         u = a_ref - d["K"] @ z
         action = np.clip(u / self._a_max, -1.0, 1.0).astype(np.float32)  # as the env receives it
         self._post = (eta, d["Ao"], d["Bo"])
         self._last = (z, self.ref_eta[kk], d["C"], max(n - k, 0) * self._T)
         self.eta = d["Ao"] @ eta + d["Bo"] @ (action * self._a_max)  # time update
         return action
+
+    def _shift_return(self) -> np.ndarray:
+        """Acceleration [rad/s^2, m/s^2, m/s^2] that returns the shift to zero by itself."""
+        w, zeta = SHIFT_OMEGA, SHIFT_ZETA
+        return -(w * w) * self.shift[0] - 2.0 * zeta * w * self.shift[1]
+
+    def shift_reference(self, acceleration: np.ndarray) -> None:
+        """Shift the reference by ``acceleration`` [rad/s^2, m/s^2, m/s^2] over the step
+        of the last :meth:`act`.
+
+        For a residual agent that acts on the reference (:mod:`agents.residual`,
+        ``on: reference``): the reference becomes the nominal one plus an offset
+        ``d`` with ``d_dd = acceleration - w^2 d - 2 zeta w d_d`` (``w, zeta =``
+        :data:`SHIFT_OMEGA`, :data:`SHIFT_ZETA`: the offset returns to the nominal
+        reference when the agent stops pushing), and its pendulum-mode part gets
+        the design model's response to ``d_dd`` (``eta+ = Ao eta + Bo d_dd``, as
+        :meth:`modal_response`). The LQR then tracks the shifted reference, with
+        ``d_dd`` as feedforward, instead of pulling the crane back to the nominal
+        one. Zero accelerations from rest leave the LQR exactly as it is.
+        """
+        if self._post is None:
+            raise RuntimeError(
+                "LQRPolicy.shift_reference() needs a preceding act() in this episode"
+            )
+        acc = np.asarray(acceleration, dtype=np.float64)
+        if acc.shape != (3,) or not np.all(np.isfinite(acc)):
+            raise ValueError(f"shift_reference: expected 3 finite accelerations, got {acc!r}")
+        if not (acc.any() or self.shift.any() or self.shift_eta.any()):
+            return
+        T = self._T
+        dd = acc + self._shift_return()  # constant over the step (ZOH, as the drives)
+        _, Ao, Bo = self._post
+        self.shift_eta = Ao @ self.shift_eta + Bo @ dd
+        self.shift[0] += T * self.shift[1] + 0.5 * T * T * dd
+        self.shift[1] += T * dd
 
     def state_features(self) -> np.ndarray:
         """The controller's view of the crane at the last :meth:`act`, as a fixed-size vector.
