@@ -22,7 +22,7 @@ the swing its reference intends. Without them a memoryless policy sees the
 LQR's command but not what the LQR is tracking: where its (time-based)
 reference is, and which part of the rope-angle swing it already means to have.
 
-With ``on: reference`` the agent acts on the LQR's reference instead: the
+With ``acts_on: reference`` the agent acts on the LQR's reference instead: the
 same ``s a_RL`` is applied, and the LQR's reference is shifted by it
 (:meth:`agents.baselines.lqr.LQRPolicy.shift_reference`: an offset driven by
 ``s a_RL`` that returns to the nominal reference by itself), so the LQR tracks
@@ -84,7 +84,7 @@ class ResidualSpec:
     base_state
         The agent also observes the base controller's state estimate (module
         docstring), :data:`agents.baselines.lqr.N_STATE_FEATURES` more entries.
-    on
+    acts_on
         ``"action"``: the residual adds to the drive command; ``"reference"``: it
         also shifts the base controller's reference (module docstring), and the
         agent observes the shift (6 more entries).
@@ -94,7 +94,7 @@ class ResidualSpec:
     scale: float = 0.5
     fade: tuple[float, float] | None = None
     base_state: bool = False
-    on: str = "action"
+    acts_on: str = "action"
 
     def __post_init__(self) -> None:
         if self.base not in RESIDUAL_BASES:
@@ -120,8 +120,10 @@ class ResidualSpec:
         if not isinstance(self.base_state, (bool, np.bool_)):
             raise ValueError(f"residual.base_state must be true or false, got {self.base_state!r}")
         object.__setattr__(self, "base_state", bool(self.base_state))
-        if self.on not in RESIDUAL_ON:
-            raise ValueError(f"residual.on must be one of {list(RESIDUAL_ON)}, got {self.on!r}")
+        if self.acts_on not in RESIDUAL_ON:
+            raise ValueError(
+                f"residual.acts_on must be one of {list(RESIDUAL_ON)}, got {self.acts_on!r}"
+            )
 
     @property
     def n_extra(self) -> int:
@@ -129,7 +131,7 @@ class ResidualSpec:
         from agents.baselines.lqr import N_STATE_FEATURES
 
         return 3 + (N_STATE_FEATURES if self.base_state else 0) + (
-            6 if self.on == "reference" else 0
+            6 if self.acts_on == "reference" else 0
         )
 
     @classmethod
@@ -139,11 +141,11 @@ class ResidualSpec:
             return None
         if not isinstance(spec, dict):
             raise ValueError(f"residual: expected a mapping {{base, scale}}, got {spec!r}")
-        unknown = set(spec) - {"base", "scale", "fade", "base_state", "on"}
+        unknown = set(spec) - {"base", "scale", "fade", "base_state", "acts_on"}
         if unknown:
             raise ValueError(
                 f"residual: unknown key(s) {sorted(unknown)}; expected base, scale "
-                "(and fade, base_state, on)"
+                "(and fade, base_state, acts_on)"
             )
         missing = {"base", "scale"} - set(spec)
         if missing:
@@ -151,7 +153,7 @@ class ResidualSpec:
         return cls(**spec)
 
     def to_config(self) -> dict[str, Any]:
-        """The mapping stored in ``config.yml`` (``fade``, ``base_state`` and ``on`` only
+        """The mapping stored in ``config.yml`` (``fade``, ``base_state`` and ``acts_on`` only
         when not the default)."""
         out = asdict(self)
         if self.fade is None:
@@ -160,8 +162,8 @@ class ResidualSpec:
             out["fade"] = list(self.fade)
         if not self.base_state:
             del out["base_state"]
-        if self.on == "action":
-            del out["on"]
+        if self.acts_on == "action":
+            del out["acts_on"]
         return out
 
 
@@ -207,7 +209,7 @@ class ResidualController:
         parts = [np.asarray(obs, dtype=np.float32), self.base_action]
         if self.spec.base_state:
             parts.append(np.asarray(self.base.state_features(), dtype=np.float32))
-        if self.spec.on == "reference":
+        if self.spec.acts_on == "reference":
             parts.append(np.asarray(self.base.shift.ravel(), dtype=np.float32))
         out = np.concatenate(parts)
         if not np.all(np.isfinite(out[len(parts[0]) :])):
@@ -224,7 +226,7 @@ class ResidualController:
         s = self.spec.scale * self.authority
         a = np.clip(self.base_action + s * r, -1.0, 1.0).astype(np.float32)
         self.base.applied(a)
-        if self.spec.on == "reference":
+        if self.spec.acts_on == "reference":
             self.base.shift_reference(s * r * self.base._a_max)
         return a
 

@@ -624,7 +624,7 @@ class LQRPolicy:
         of the last :meth:`act`.
 
         For a residual agent that acts on the reference (:mod:`agents.residual`,
-        ``on: reference``): the reference becomes the nominal one plus an offset
+        ``acts_on: reference``): the reference becomes the nominal one plus an offset
         ``d`` with ``d_dd = acceleration - w^2 d - 2 zeta w d_d`` (``w, zeta =``
         :data:`SHIFT_OMEGA`, :data:`SHIFT_ZETA`: the offset returns to the nominal
         reference when the agent stops pushing), and its pendulum-mode part gets
