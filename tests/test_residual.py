@@ -92,6 +92,83 @@ def test_base_state_observation_is_the_lqr_state_and_keeps_the_closed_loop():
     np.testing.assert_array_equal(np.array(applied), _lqr_actions(7, 60))
 
 
+def _push_trolley(acts_on: str, n_push: int, n: int, seed: int = 6):
+    """Trolley positions [m] under the LQR with a full trolley residual for the first
+    ``n_push`` steps, and the controller (its reference shift)."""
+    env = gym.make(ENV)
+    obs, info = env.reset(seed=seed)
+    ctl = ResidualController(ResidualSpec(scale=0.25, acts_on=acts_on))
+    ctl.reset(context_from_env(env))
+    xs, shifts = [], []
+    for k in range(n):
+        o = ctl.observe(obs, info)
+        assert o.shape == (len(obs) + ctl.spec.n_extra,) and np.all(np.isfinite(o))
+        a = ctl.combine(np.array([0.0, 1.0 if k < n_push else 0.0, 0.0]))
+        obs, _, term, trunc, info = env.step(a)
+        assert not (term or trunc)
+        xs.append(env.unwrapped.episode.x[11])
+        shifts.append(ctl.base.shift[0, 1])
+    env.close()
+    return np.array(xs), np.array(shifts), ctl
+
+
+def test_reference_residual_moves_the_crane_the_lqr_follows():
+    """``acts_on: reference``: the LQR tracks the shifted reference, so a trolley push
+    moves the trolley by the shift; an additive residual is mostly cancelled by the LQR.
+    A shift left alone returns to the nominal reference (critically damped)."""
+    from agents.baselines.lqr import SHIFT_OMEGA
+
+    n_push, n = 20, 220  # 2 s of 0.25 full-scale trolley acceleration, then 20 s
+    x0, _, _ = _push_trolley("action", 0, n)  # the LQR alone
+    x_act, _, _ = _push_trolley("action", n_push, n)
+    x_ref, shift, ctl = _push_trolley("reference", n_push, n)
+    k = 40  # 2 s after the push ends
+    moved_ref, moved_act = x_ref[k] - x0[k], x_act[k] - x0[k]
+    # the crane follows the shift (a tracking error far below the shift itself) ...
+    assert abs(moved_ref - shift[k]) < 0.05 * abs(shift[k])
+    # ... which is a real move: 0.25 a_max for 2 s is ~0.5 a_max T^2 ~ 0.5 * 0.25 * 4 m
+    assert shift[k] > 0.05
+    # the additive residual is pulled back by the LQR: far less displacement
+    assert abs(moved_act) < 0.5 * abs(moved_ref)
+    # critically damped return, no overshoot beyond a few per cent
+    peak = np.abs(shift).max()
+    assert abs(shift[-1]) < 0.05 * peak and shift.min() > -0.05 * peak
+    assert 3.0 / SHIFT_OMEGA < (n - n_push) * 0.1  # the window covers the return
+    np.testing.assert_allclose(x_ref[-1], x0[-1], atol=0.05 * peak + 1e-3)
+    assert ctl.base.shift.shape == (2, 3)
+
+
+def test_reference_residual_zero_is_the_lqr_exactly():
+    venv = ResidualVecEnv(
+        make_sb3_vec_env(ENV, n_envs=1, seed=7), ResidualSpec(acts_on="reference")
+    )
+    obs = venv.reset()
+    inner = venv.venv.inner.single_observation_space.shape[0]
+    assert obs.shape == (1, inner + 9)
+    applied = []
+    for _ in range(60):
+        venv.step_async(np.zeros((1, 3)))
+        obs, _, _, infos = venv.step_wait()
+        applied.append(infos[0]["applied_action"])
+        assert not obs[0, inner + 3 :].any()  # no shift
+    venv.close()
+    np.testing.assert_array_equal(np.array(applied), _lqr_actions(7, 60))
+
+
+def test_shift_reference_checks_its_input():
+    env = gym.make(ENV)
+    obs, info = env.reset(seed=0)
+    pol = make_baseline("LQR")
+    pol.reset(context_from_env(env))
+    with pytest.raises(RuntimeError, match="preceding act"):
+        pol.shift_reference(np.zeros(3))
+    pol.act(obs, info)
+    with pytest.raises(ValueError, match="3 finite accelerations"):
+        pol.shift_reference(np.array([0.0, np.nan, 0.0]))
+    with pytest.raises(ValueError, match="3 finite accelerations"):
+        pol.shift_reference(np.zeros(2))
+
+
 def test_controller_and_wrapper_compose_the_same_nonzero_residual():
     """A deterministic non-zero residual: training wrapper and evaluation controller agree."""
     spec = ResidualSpec(scale=0.5)
@@ -150,6 +227,7 @@ def test_autoreset_redesigns_the_base_controller():
         ({"base": "LQR", "scale": "big"}, "scale must be"),
         ({"bse": "LQR"}, "unknown key"),
         ({"base": "LQR", "scale": 0.5, "base_state": "yes"}, "base_state must be true or false"),
+        ({"base": "LQR", "scale": 0.5, "acts_on": "hoist"}, "acts_on must be one of"),
         ([1, 2], "expected a mapping"),
     ],
 )
@@ -166,6 +244,9 @@ def test_residual_spec_round_trip():
     b = ResidualSpec.from_config({"base": "LQR", "scale": 0.25, "base_state": True})
     assert b.base_state and b.to_config()["base_state"] is True
     assert ResidualSpec.from_config(b.to_config()) == b
+    r = ResidualSpec.from_config({"base": "LQR", "scale": 0.25, "acts_on": "reference"})
+    assert r.to_config()["acts_on"] == "reference" and "acts_on" not in s.to_config()
+    assert ResidualSpec.from_config(r.to_config()) == r
 
 
 def test_residual_spec_number_checks():
