@@ -29,7 +29,10 @@ same ``s a_RL`` is applied, and the LQR's reference is shifted by it
 the shifted reference and its swing instead of pulling the crane back to the
 nominal one. An additive residual that, say, moves the trolley inwards to
 catch a swing is otherwise cancelled by the LQR's tracking within its
-bandwidth. The agent then also observes the offset and its rate (6 entries).
+bandwidth. The shift is driven by the part of the residual the crane actually
+got (after the action limits), so the reference does not run ahead of a
+saturated drive. The agent then also observes the offset and its rate (6
+entries).
 
 Optionally the authority fades out near the target: with ``fade = (d_in,
 d_out)`` [m] the residual is multiplied by ``clip((d - d_in) / (d_out - d_in),
@@ -226,8 +229,8 @@ class ResidualController:
         s = self.spec.scale * self.authority
         a = np.clip(self.base_action + s * r, -1.0, 1.0).astype(np.float32)
         self.base.applied(a)
-        if self.spec.acts_on == "reference":
-            self.base.shift_reference(s * r * self.base._a_max)
+        if self.spec.acts_on == "reference":  # what the crane got beyond the base command
+            self.base.shift_reference((a.astype(np.float64) - self.base_action) * self.base._a_max)
         return a
 
 

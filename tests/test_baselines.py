@@ -353,7 +353,7 @@ def test_lqr_rejects_an_unknown_reference_shaper():
 def test_lqr_state_features_report_its_tracking_and_modal_state():
     """``state_features``: tracking errors = observation - reference, the time left on the
     reference, and each modal coordinate as the rope angle it carries (sign-free)."""
-    from agents.baselines.lqr import MAX_MODAL, N_STATE_FEATURES, OBS_ERR, OBS_VEL
+    from agents.baselines.lqr import N_STATE_FEATURES, OBS_ERR, OBS_VEL
 
     env = gym.make("crane_env/CraneTransport-v0")
     obs, info = env.reset(seed=4)
@@ -372,30 +372,59 @@ def test_lqr_state_features_report_its_tracking_and_modal_state():
         np.testing.assert_allclose(f[0:3], err, atol=1e-12)
         np.testing.assert_allclose(f[3:6], obs[list(OBS_VEL)] - p.ref_vel[min(k, n)], atol=1e-12)
         lefts.append(f[6])
-        z, ref, C, _ = p._last
-        m = (len(z) - 6) // 2
-        # the rope angle [rad] and rate each coordinate carries in its own direction
-        for j in range(m):
-            row = 0 if abs(C[0, 2 * j]) >= abs(C[2, 2 * j]) else 2
-            dev = C[row, 2 * j] * z[6 + 2 * j], C[row + 1, 2 * j + 1] * z[7 + 2 * j]
-            est = (C[row, 2 * j] * (z[6 + 2 * j] + ref[2 * j]),
-                   C[row + 1, 2 * j + 1] * (z[7 + 2 * j] + ref[2 * j + 1]))  # fmt: skip
-            np.testing.assert_allclose(f[7 + 2 * j : 9 + 2 * j], est, rtol=1e-12, atol=1e-15)
-            o = 7 + 2 * MAX_MODAL + 2 * j
-            np.testing.assert_allclose(f[o : o + 2], dev, rtol=1e-12, atol=1e-15)
-        assert not f[7 + 2 * m : 7 + 2 * MAX_MODAL].any()  # absent coordinates are zero
+        _check_modal_features(p, f)
         obs, _, term, trunc, info = env.step(a)
         assert not (term or trunc)
     np.testing.assert_allclose(lefts[:n], T * np.arange(n, 0, -1), rtol=1e-12)
     assert not np.any(lefts[n:])
     assert np.abs(np.array(lefts)).max() > 10.0  # a reference of more than 10 s
     # flipping the sign of a modal coordinate's basis leaves the features unchanged
-    z, ref, C, left = p._last
-    flip = np.ones(len(z) - 6)
+    z, eta, C, left = p._last
+    flip = np.ones(len(eta))
     flip[0:2] = -1.0
-    C2 = C * flip
-    p._last = (np.concatenate([z[:6], z[6:] * flip]), ref * flip, C2, left)
+    p._last = (np.concatenate([z[:6], z[6:] * flip]), eta * flip, C * flip, left)
     np.testing.assert_allclose(p.state_features(), f, rtol=1e-14, atol=1e-300)
+
+
+def _check_modal_features(p: LQRPolicy, f: np.ndarray) -> None:
+    """The modal entries of ``f = p.state_features()`` against the filter itself: per rope
+    angle (phi_x, phi_y) and rate, the entries of the coordinates in that direction add
+    up to what the filter's estimate predicts for the sensor (``C @ eta``; a coordinate's
+    entry in the other direction is zero), and the deviation entries likewise to
+    ``C @ (z[6:])``; entries of absent coordinates are zero."""
+    from agents.baselines.lqr import MAX_MODAL
+
+    eta, _, _ = p._post  # the filtered (posterior) estimate act() used
+    z, _, C, _ = p._last
+    m = len(eta) // 2
+    rows = np.where(np.abs(C[0, 0::2]) >= np.abs(C[2, 0::2]), 0, 2)
+    assert np.all(C[2 - rows, 2 * np.arange(m)] == 0.0)  # each coordinate lives in one direction
+    for vec, o in ((eta, 7), (z[6:], 7 + 2 * MAX_MODAL)):
+        pred = C @ vec  # [phi_x, phi_x_dot, phi_y, phi_y_dot] the coordinates carry
+        ent = f[o : o + 2 * m].reshape(m, 2)
+        for r in (0, 2):
+            sel = rows == r
+            scale = np.abs(pred[r : r + 2]).max() + 1e-300
+            np.testing.assert_allclose(ent[sel].sum(axis=0), pred[r : r + 2], atol=1e-12 * scale)
+        assert not f[o + 2 * m : o + 2 * MAX_MODAL].any()  # absent coordinates are zero
+
+
+def test_lqr_state_features_follow_a_shifted_reference():
+    """With a residual acting on the reference, the modal estimate is still the filter's
+    (C @ eta) and the deviation is measured against the shifted reference."""
+    from agents.residual import ResidualController, ResidualSpec
+
+    env = gym.make("crane_env/CraneTransport-v0")
+    obs, info = env.reset(seed=6)
+    ctl = ResidualController(ResidualSpec(scale=0.25, base_state=True, acts_on="reference"))
+    ctl.reset(context_from_env(env))
+    for k in range(60):
+        ctl.observe(obs, info)
+        _check_modal_features(ctl.base, ctl.base.state_features())
+        if k > 20:
+            assert np.abs(ctl.base.shift_eta).max() > 0  # the reference's swing is shifted
+        a = ctl.combine(np.array([0.0, 1.0 if k < 20 else 0.0, 0.0]))
+        obs, _, _, _, info = env.step(a)
 
 
 def _lqr_episode(env, seed: int) -> dict:

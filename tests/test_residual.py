@@ -122,35 +122,47 @@ def test_reference_residual_moves_the_crane_the_lqr_follows():
     x0, _, _ = _push_trolley("action", 0, n)  # the LQR alone
     x_act, _, _ = _push_trolley("action", n_push, n)
     x_ref, shift, ctl = _push_trolley("reference", n_push, n)
-    k = 40  # 2 s after the push ends
-    moved_ref, moved_act = x_ref[k] - x0[k], x_act[k] - x0[k]
-    # the crane follows the shift (a tracking error far below the shift itself) ...
-    assert abs(moved_ref - shift[k]) < 0.05 * abs(shift[k])
-    # ... which is a real move: 0.25 a_max for 2 s is ~0.5 a_max T^2 ~ 0.5 * 0.25 * 4 m
-    assert shift[k] > 0.05
-    # the additive residual is pulled back by the LQR: far less displacement
-    assert abs(moved_act) < 0.5 * abs(moved_ref)
-    # critically damped return, no overshoot beyond a few per cent
+    T = float(ctl.base._T)  # [s] control period
+    a_max = float(ctl.base._a_max[1])  # [m/s^2] trolley acceleration limit
+    # the shift is the ZOH double integral of the push and its critically damped return
+    w, zeta = SHIFT_OMEGA, 1.0
+    d = np.zeros(2)
+    expect = []
+    for k in range(n):
+        dd = (0.25 * a_max if k < n_push else 0.0) - w * w * d[0] - 2 * zeta * w * d[1]
+        d = np.array([d[0] + T * d[1] + 0.5 * T * T * dd, d[1] + T * dd])
+        expect.append(d[0])
+    # (driven by the applied float32 action minus the base command: float32 rounding)
+    np.testing.assert_allclose(shift, expect, rtol=1e-6, atol=1e-9)
+    # a real move: about 0.5 * 0.25 a_max (2 s)^2 = 0.2 m before the return sets in
+    assert 0.1 < shift.max() < 0.25
+    # the crane follows the shift: the LQR's tracking error of a smooth reference (its
+    # bandwidth ~1 rad/s against the shift's 0.4 rad/s) stays under 1 % of the shift
+    sl = slice(n_push, 3 * n_push)
+    moved = x_ref[sl] - x0[sl]
+    np.testing.assert_array_less(np.abs(moved - shift[sl]), 0.01 * np.abs(shift[sl]))
+    # the additive residual is pulled back by the LQR: under half that displacement
+    assert np.all(np.abs(x_act[sl] - x0[sl]) < 0.5 * np.abs(moved))
+    # critically damped return, no overshoot; back near the LQR's own path (within 5 % of
+    # the shift's peak: the swing the push started is still being damped)
     peak = np.abs(shift).max()
-    assert abs(shift[-1]) < 0.05 * peak and shift.min() > -0.05 * peak
-    assert 3.0 / SHIFT_OMEGA < (n - n_push) * 0.1  # the window covers the return
-    np.testing.assert_allclose(x_ref[-1], x0[-1], atol=0.05 * peak + 1e-3)
-    assert ctl.base.shift.shape == (2, 3)
+    assert abs(shift[-1]) < 0.01 * peak and shift.min() > -1e-3 * peak
+    np.testing.assert_allclose(x_ref[-1], x0[-1], atol=0.05 * peak)
 
 
-def test_reference_residual_zero_is_the_lqr_exactly():
-    venv = ResidualVecEnv(
-        make_sb3_vec_env(ENV, n_envs=1, seed=7), ResidualSpec(acts_on="reference")
-    )
+@pytest.mark.parametrize("base_state", [False, True])
+def test_reference_residual_zero_is_the_lqr_exactly(base_state):
+    spec = ResidualSpec(acts_on="reference", base_state=base_state)
+    venv = ResidualVecEnv(make_sb3_vec_env(ENV, n_envs=1, seed=7), spec)
     obs = venv.reset()
     inner = venv.venv.inner.single_observation_space.shape[0]
-    assert obs.shape == (1, inner + 9)
+    assert obs.shape == (1, inner + spec.n_extra) == (1, inner + 3 + 27 * base_state + 6)
     applied = []
     for _ in range(60):
         venv.step_async(np.zeros((1, 3)))
         obs, _, _, infos = venv.step_wait()
         applied.append(infos[0]["applied_action"])
-        assert not obs[0, inner + 3 :].any()  # no shift
+        assert not obs[0, -6:].any()  # no shift
     venv.close()
     np.testing.assert_array_equal(np.array(applied), _lqr_actions(7, 60))
 
@@ -169,9 +181,12 @@ def test_shift_reference_checks_its_input():
         pol.shift_reference(np.zeros(2))
 
 
-def test_controller_and_wrapper_compose_the_same_nonzero_residual():
+@pytest.mark.parametrize(
+    "spec",
+    [ResidualSpec(scale=0.5), ResidualSpec(scale=0.5, base_state=True, acts_on="reference")],
+)
+def test_controller_and_wrapper_compose_the_same_nonzero_residual(spec):
     """A deterministic non-zero residual: training wrapper and evaluation controller agree."""
-    spec = ResidualSpec(scale=0.5)
 
     def residual(k: int) -> np.ndarray:
         return np.array([np.sin(0.05 * k), -0.5, np.cos(0.03 * k)])

@@ -610,7 +610,7 @@ class LQRPolicy:
         u = a_ref - d["K"] @ z
         action = np.clip(u / self._a_max, -1.0, 1.0).astype(np.float32)  # as the env receives it
         self._post = (eta, d["Ao"], d["Bo"])
-        self._last = (z, self.ref_eta[kk], d["C"], max(n - k, 0) * self._T)
+        self._last = (z, eta, d["C"], max(n - k, 0) * self._T)
         self.eta = d["Ao"] @ eta + d["Bo"] @ (action * self._a_max)  # time update
         return action
 
@@ -659,24 +659,26 @@ class LQRPolicy:
         - ``[0:6]`` tracking errors ``z[0:6]``: drive positions and speeds minus the
           reference [rad, m, m, rad/s, m/s, m/s];
         - ``[6]`` time until the reference ends [s] (0 after it);
-        - ``[7 : 7 + 2 MAX_MODAL]`` the estimated modal state ``(eta_k, deta_k)`` per
+        - ``[7 : 7 + 2 MAX_MODAL]`` the filtered modal state ``(eta_k, deta_k)`` per
           coordinate (pendulum modes, then observer modes), each scaled by its
           rope-angle entry in its own direction: the rope angle [rad] and rate
           [rad/s] the coordinate carries (independent of the mode's sign);
         - ``[7 + 2 MAX_MODAL :]`` the same for the deviation from the modal
-          reference ``eta - eta_ref``.
+          reference, ``z[6:]``.
 
-        Coordinates the episode's design does not have are zero.
+        "Reference" is the one the LQR tracks: shifted, if a residual agent shifts
+        it (:meth:`shift_reference`). Coordinates the episode's design does not
+        have are zero.
         """
         if self._last is None:
             raise RuntimeError("LQRPolicy.state_features() needs a preceding act() in this episode")
-        z, ref, C, left = self._last
-        m = (len(z) - 6) // 2
+        z, eta, C, left = self._last
+        m = len(eta) // 2
         if m > MAX_MODAL:  # pragma: no cover - reduced_model has at most 5 coordinates
             raise ValueError(f"{m} modal coordinates, state_features has room for {MAX_MODAL}")
         g = np.where(np.abs(C[0, 0::2]) >= np.abs(C[2, 0::2]), C[0, 0::2], C[2, 0::2])
+        est = eta.reshape(m, 2) * g[:, None]
         dev = z[6:].reshape(m, 2) * g[:, None]
-        est = dev + ref.reshape(m, 2) * g[:, None]
         out = np.zeros(N_STATE_FEATURES)
         out[0:6] = z[0:6]
         out[6] = left
