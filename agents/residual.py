@@ -22,10 +22,10 @@ the swing its reference intends. Without them a memoryless policy sees the
 LQR's command but not what the LQR is tracking: where its (time-based)
 reference is, and which part of the rope-angle swing it already means to have.
 
-With ``acts_on: reference`` the agent acts on the LQR's reference instead: the
+With ``acts_on: reference`` the agent acts on the LQR's reference as well: the
 same ``s a_RL`` is applied, and the LQR's reference is shifted by it
 (:meth:`agents.baselines.lqr.LQRPolicy.shift_reference`: an offset driven by
-``s a_RL`` that returns to the nominal reference by itself), so the LQR tracks
+the residual that returns to the nominal reference by itself), so the LQR tracks
 the shifted reference and its swing instead of pulling the crane back to the
 nominal one. An additive residual that, say, moves the trolley inwards to
 catch a swing is otherwise cancelled by the LQR's tracking within its
@@ -206,8 +206,9 @@ class ResidualController:
         self.base.reset(context)
 
     def observe(self, obs: np.ndarray, info: dict) -> np.ndarray:
-        """The agent's observation: ``obs`` followed by the base command for it (and, with
-        ``base_state``, the base controller's state features)."""
+        """The agent's observation: ``obs`` followed by the base command for it (then, with
+        ``base_state``, the base controller's state features and, with ``acts_on:
+        reference``, its reference shift ``[offsets, rates]``)."""
         self.base_action = np.asarray(self.base.act(obs, info), dtype=np.float32)
         parts = [np.asarray(obs, dtype=np.float32), self.base_action]
         if self.spec.base_state:
