@@ -120,7 +120,7 @@ MAX_MODAL = 5
 N_STATE_FEATURES = 7 + 4 * MAX_MODAL
 #: natural frequency [rad/s] and damping ratio of the reference shift's return to the
 #: nominal reference (:meth:`LQRPolicy.shift_reference`): critically damped, a shift
-#: left alone is back within 2 % after about 15 s
+#: left alone is back within 2 % of its peak 15 s after the peak
 SHIFT_OMEGA, SHIFT_ZETA = 0.4, 1.0
 #: the radial double pendulum joins the observer only where it stays below this share of
 #: the next radial mode's frequency (heavy payloads lift it into the jib's radial bending)
@@ -582,7 +582,7 @@ class LQRPolicy:
         n = len(self.ref_acc)
         kk = min(k, n)
         a_ref = self.ref_acc[k] if k < n else np.zeros(3)
-        shifted = self.shift.any() or self.shift_eta.any()
+        shifted = self._shifted()
         if shifted:  # the shift's own return to the nominal reference (shift_reference)
             a_ref = a_ref + self._shift_return()
         d = self.scheduled(o[OBS_XTR], o[OBS_L])
@@ -614,6 +614,10 @@ class LQRPolicy:
         self.eta = d["Ao"] @ eta + d["Bo"] @ (action * self._a_max)  # time update
         return action
 
+    def _shifted(self) -> bool:
+        """Whether a residual agent has shifted the reference (shift_reference)."""
+        return bool(self.shift.any() or self.shift_eta.any())
+
     def _shift_return(self) -> np.ndarray:
         """Acceleration [rad/s^2, m/s^2, m/s^2] that returns the shift to zero by itself."""
         w, zeta = SHIFT_OMEGA, SHIFT_ZETA
@@ -640,7 +644,7 @@ class LQRPolicy:
         acc = np.asarray(acceleration, dtype=np.float64)
         if acc.shape != (3,) or not np.all(np.isfinite(acc)):
             raise ValueError(f"shift_reference: expected 3 finite accelerations, got {acc!r}")
-        if not (acc.any() or self.shift.any() or self.shift_eta.any()):
+        if not (acc.any() or self._shifted()):
             return
         T = self._T
         dd = acc + self._shift_return()  # constant over the step (ZOH, as the drives)
