@@ -65,7 +65,7 @@ import numpy as np
 from agents.policy import EpisodeContext, context_from_episode
 
 #: Base controllers a residual agent can correct (names of :mod:`agents.baselines`).
-RESIDUAL_BASES = ("LQR",)
+RESIDUAL_BASES = ("LQR", "LQR-linear")
 #: What the residual acts on: the drive command, or the base controller's reference.
 RESIDUAL_ON = ("action", "reference")
 

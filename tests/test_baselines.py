@@ -278,7 +278,7 @@ def test_lqr_shaped_reference_ends_with_the_pendulum_at_rest():
     res = modal_analysis(ctx.model, float(ctx.target[1]), float(ctx.target[2]), check=False)
     ratios, policies = {}, {}
     for shaper in ("ZVD", None):
-        p = LQRPolicy(reference_shaper=shaper)
+        p = LQRPolicy(reference_shaper=shaper, nonlinear_reference=False)
         p.reset(ctx)
         n = len(p.ref_acc)
         # the state after the last reference step (the policy's last row is the target at rest)
@@ -312,7 +312,7 @@ def test_lqr_modal_reference_is_the_design_models_response():
     env = gym.make("crane_env/CraneTransport-v0", randomization=ISSUE_POINT)
     env.reset(seed=0)
     ctx = context_from_env(env)
-    p = LQRPolicy()
+    p = LQRPolicy(nonlinear_reference=False)
     p.reset(ctx)
     assert p.nodes_x.size == 1 and p.nodes_l.size == 1
     x, l, T = float(p.nodes_x[0]), float(p.nodes_l[0]), ctx.control_period

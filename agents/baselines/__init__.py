@@ -4,11 +4,14 @@
 * :class:`ShaperPolicy`: ZV, ZVD, EI input shapers on the trapezoids, designed on
   the rigid pendulum frequency or on the elastic model's modal frequencies.
 * :class:`LQRPolicy`: gain-scheduled LQR on the shared linearisation, tracking a
-  ZVD-shaped trapezoid reference and the swing it causes (two-degree-of-freedom).
+  ZVD-shaped trapezoid reference and the swing it causes (two-degree-of-freedom),
+  re-planned on the nonlinear design model so that it ends without swing
+  (:mod:`agents.baselines.planning`; ``"LQR-linear"``: the linear design's
+  reference, as the LQR was before).
 
 :func:`baseline_policies` returns one of each (the evaluation's default set);
 :func:`make_baseline` builds one by name (``"trapezoid"``, ``"ZV-rigid"``, ...,
-``"EI-modal"``, ``"LQR"``).
+``"EI-modal"``, ``"LQR"``, ``"LQR-linear"``).
 """
 
 from __future__ import annotations
@@ -25,7 +28,9 @@ from agents.baselines.shapers import (
 from agents.baselines.trapezoid import TrapezoidPolicy
 
 BASELINE_NAMES = (
-    ("trapezoid",) + tuple(f"{s}-{src}" for src in FREQUENCY_SOURCES for s in SHAPERS) + ("LQR",)
+    ("trapezoid",)
+    + tuple(f"{s}-{src}" for src in FREQUENCY_SOURCES for s in SHAPERS)
+    + ("LQR-linear", "LQR")
 )
 
 
@@ -35,6 +40,8 @@ def make_baseline(name: str):
         return TrapezoidPolicy()
     if name == "LQR":
         return LQRPolicy()
+    if name == "LQR-linear":
+        return LQRPolicy(nonlinear_reference=False, name="LQR-linear")
     shaper, _, source = name.partition("-")
     if shaper in SHAPERS and source in FREQUENCY_SOURCES:
         return ShaperPolicy(shaper, source)

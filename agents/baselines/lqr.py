@@ -98,6 +98,7 @@ import warnings
 import numpy as np
 import scipy.linalg as sla
 
+from agents.baselines.planning import PlannedReference, plan_reference
 from agents.baselines.shapers import SHAPERS, shape_profiles
 from agents.baselines.trapezoid import integrate_profile, stack_profiles, trapezoid_profiles
 from agents.policy import EpisodeContext
@@ -122,6 +123,10 @@ N_STATE_FEATURES = 7 + 4 * MAX_MODAL
 #: nominal reference (:meth:`LQRPolicy.shift_reference`): critically damped, a shift
 #: left alone is back within 2 % of its peak 15 s after the peak
 SHIFT_OMEGA, SHIFT_ZETA = 0.4, 1.0
+#: pendulum-mode rope angle [rad] (and rate [rad/s]) below which the observer's estimate
+#: along the planned reference counts as settled after the reference ends; at most
+#: TAIL_MAX [s] (LQRPolicy.observed_reference)
+SETTLED, TAIL_MAX = 1e-5, 60.0
 #: the radial double pendulum joins the observer only where it stays below this share of
 #: the next radial mode's frequency (heavy payloads lift it into the jib's radial bending)
 RADIAL_SEPARATION = 0.8
@@ -348,6 +353,12 @@ class LQRPolicy:
     modal_reference
         Track the design model's modal response to the reference (module
         docstring); False: zero pendulum reference.
+    nonlinear_reference
+        Re-plan the shaped reference on the nonlinear design model so that it
+        ends without swing (:func:`agents.baselines.planning.plan_reference`), and
+        track the observer's estimate along that plan as modal reference
+        (:meth:`observed_reference`); False: the linear design's reference and
+        modal response (:meth:`modal_response`).
     name
         Policy name.
 
@@ -362,7 +373,13 @@ class LQRPolicy:
         (n_trolley, n_rope) largest closed-loop eigenvalue modulus of the design model.
     ref_acc, ref_err, ref_vel, ref_eta
         The episode's reference after :meth:`reset`: (n, 3) accelerations, (n + 1, 3)
-        drive errors and speeds, (n + 1, 2 m) modal state (:meth:`modal_response`).
+        drive errors and speeds, (n_e + 1, 2 m) modal state, n_e >= n
+        (:meth:`modal_response`, or :meth:`observed_reference`, which goes on past
+        the drives' reference until the estimate has settled).
+    plan
+        The episode's :class:`agents.baselines.planning.PlannedReference` (None
+        without ``nonlinear_reference`` or a reference); where it is not ``ok`` the
+        linear reference is used, with a warning.
     """
 
     def __init__(
@@ -380,6 +397,7 @@ class LQRPolicy:
         observer_modes: bool = True,
         reference_shaper: str | None = "ZVD",
         modal_reference: bool = True,
+        nonlinear_reference: bool = True,
         name: str = "LQR",
     ) -> None:
         if reference_shaper is not None and reference_shaper not in SHAPERS:
@@ -389,6 +407,7 @@ class LQRPolicy:
         self.name = name
         self.reference_shaper = reference_shaper
         self.modal_reference = bool(modal_reference)
+        self.nonlinear_reference = bool(nonlinear_reference)
         self.accel_fraction = accel_fraction
         self.speed_fraction = speed_fraction
         self.sway_weight = float(sway_weight)
@@ -478,7 +497,7 @@ class LQRPolicy:
     def reset(self, context: EpisodeContext) -> None:
         """Design the reference and the gain schedule of the episode."""
         self._a_max = np.asarray(context.a_max, float)
-        T = context.control_period
+        self._T = T = context.control_period
         model = context.model
         p = model.params
         s, t = np.asarray(context.start, float), np.asarray(context.target, float)
@@ -513,19 +532,29 @@ class LQRPolicy:
         if self.reference_shaper is not None:
             profiles, _ = shape_profiles(context, profiles, self.reference_shaper, "modal")
         table = stack_profiles(profiles)
+        self.plan: PlannedReference | None = None
+        if self.nonlinear_reference and len(table):
+            self.plan = plan_reference(model, s, t, table, T, self._a_max, context.v_max)
+            if self.plan.ok:
+                table = self.plan.table
+            else:
+                warnings.warn(f"{self.name}: linear reference used, the nonlinear plan failed "
+                              f"({self.plan.reason})", stacklevel=2)  # fmt: skip
         pos, vel = integrate_profile(table, s, T)
         err = pos - t
         err[:, 0] = (err[:, 0] + np.pi) % (2.0 * np.pi) - np.pi
         self.ref_acc = table
         self.ref_err = err
         self.ref_vel = vel
-        self.ref_eta = self.modal_response(table, pos)
+        if self.plan is not None and self.plan.ok and self.modal_reference:
+            self.ref_eta = self.observed_reference(self.plan.states, table)
+        else:
+            self.ref_eta = self.modal_response(table, pos)
         # predicted modal state [eta_s, deta_s, eta_r, deta_r, observer modes...]
         self.eta = np.zeros(self.schedule["Ao"].shape[-1])
         self.observer_resets = 0  # restarts of a diverged observer in this episode
         self._post = None  # (posterior eta, Ao, Bo) of the last act(), for applied()
         self._last = None
-        self._T = T
         self._k = 0
         # reference shift (shift_reference): drive offsets [rad, m, m], their rates and
         # the modal response to them; all zero unless a residual agent shifts the reference
@@ -551,6 +580,44 @@ class LQRPolicy:
         for k in range(n - 1):
             out[k + 1] = d["Ao"][k] @ out[k] + forced[k]
         return out
+
+    def observed_reference(self, states: np.ndarray, table: np.ndarray) -> np.ndarray:
+        """Modal reference of a planned reference: the observer's own estimate along it.
+
+        ``states`` (n + 1, n_x) of the nominal design model driven by ``table``
+        (n, 3) [rad/s^2, m/s^2, m/s^2] from rest (:attr:`plan`). The modal observer of
+        :meth:`act` runs on the rope angles and rates of these states with ``table``
+        as known input, and on past the reference with the crane at rest on its
+        target (the plan left the pendulum modes at rest), until its pendulum-mode
+        estimate has settled (:data:`SETTLED`, at most :data:`TAIL_MAX` s). On the
+        design model started at rest the LQR's modal deviation ``z[6:]`` is then zero
+        along the reference (and nearly so after it), and its command is the planned
+        feedforward: the swing the nonlinear crane has along the plan (centrifugal
+        deflection, the filter's lag behind it) is not fed back. Returns (n_e + 1,
+        2 m), posterior estimates at the control instants; the last row (the
+        reference at rest) is zero.
+        """
+        n = len(table)
+        eta = np.zeros(self.schedule["Ao"].shape[-1])
+        out = []
+        for k in range(n + 1):
+            x = states[k]
+            d = self.scheduled(x[11], x[12])
+            y = np.array([x[6] - d["phi0"][0], x[19], x[7] - d["phi0"][1], x[20]])
+            eta = eta + d["L"] @ (y - d["C"] @ eta)
+            out.append(eta)
+            if k < n:
+                eta = d["Ao"] @ eta + d["Bo"] @ table[k]
+        # past the reference: the crane at rest on its target (y = 0; the plan left its
+        # pendulum modes at rest), the estimate decays by the filter's own dynamics
+        Pe = (np.eye(len(eta)) - d["L"] @ d["C"]) @ d["Ao"]
+        for _ in range(round(TAIL_MAX / self._T)):
+            if np.abs(d["C"][:, :4] @ eta[:4]).max() < SETTLED:
+                break
+            eta = Pe @ eta
+            out.append(eta)
+        out[-1] = np.zeros_like(eta)
+        return np.array(out)
 
     # ------------------------------------------------------------------- act
     def scheduled(
@@ -601,7 +668,7 @@ class LQRPolicy:
         z[0:3] = o[list(OBS_ERR)] - self.ref_err[kk]
         z[0] = (z[0] + np.pi) % (2.0 * np.pi) - np.pi
         z[3:6] = o[list(OBS_VEL)] - self.ref_vel[kk]
-        z[6:] = eta - self.ref_eta[kk]
+        z[6:] = eta - self.ref_eta[min(k, len(self.ref_eta) - 1)]
         if shifted:
             z[0:3] -= self.shift[0]
             z[0] = (z[0] + np.pi) % (2.0 * np.pi) - np.pi
