@@ -210,9 +210,9 @@ def test_evaluate_cli_compare(tmp_path, capsys):
 
 @pytest.mark.parametrize("env_id", ["CraneTransport-v0", "CraneSwayDamping-v0"])
 def test_pretrained_policy_ships_with_its_record(env_id):
-    """Each registered task's shipped policy loads (the model its folder has: the
-    transport agent is a final model, the sway-damping one an EvalCallback best) and
-    carries its training record: the command line, seed, steps and wall time."""
+    """Each registered task's shipped policy loads (the model its folder has: both are
+    EvalCallback bests) and carries its training record: the command line, seed,
+    steps and wall time."""
     from agents.evaluate import PRETRAINED, SB3Policy
 
     folder = PRETRAINED / env_id

@@ -73,10 +73,10 @@ def _swing_after(ctx, table: np.ndarray) -> float:
 
 def test_planned_reference_ends_without_swing_on_the_nonlinear_model():
     """The linear design's ZVD reference leaves the nonlinear crane swinging (measured
-    122 mm on NL_MOVE); the planned one less than 1 mm, an independent measurement
-    (module docstring) of what the planner drove to its tolerance of 0.1 mm. The
-    planner's own measure agrees with it before planning (same modes, same energy;
-    within 10 %: the 20 s mean against the state at the reference's end)."""
+    146 mm on NL_MOVE); the planned one less than the planner's tolerance of 0.1 mm
+    (measured 0.006 mm), measured independently (module docstring). The planner's own
+    measure agrees with it before planning within 2 % (measured 0.5 %: the 20 s mean
+    of the energy against the state at the reference's end, nonlinear exchange)."""
     _, ctx = _context()
     linear = LQRPolicy(nonlinear_reference=False)
     linear.reset(ctx)
@@ -84,10 +84,10 @@ def test_planned_reference_ends_without_swing_on_the_nonlinear_model():
     p.reset(ctx)
     plan = p.plan
     assert plan.ok, plan.reason
-    assert plan.swing[1] < 1e-4 < 0.05 < plan.swing[0]
+    assert plan.swing[1] < 1e-4 and plan.swing[0] > 0.1
     before, after = _swing_after(ctx, linear.ref_acc), _swing_after(ctx, p.ref_acc)
-    assert before == pytest.approx(plan.swing[0], rel=0.1)
-    assert after < 1e-3 < 0.05 < before
+    assert before == pytest.approx(plan.swing[0], rel=0.02)
+    assert after < 1e-4 and before > 0.1
     assert 1 <= plan.iterations <= 3
 
 
@@ -117,12 +117,12 @@ def test_lqr_on_its_design_model_applies_the_plan_without_feedback():
     """On the design model itself (data-sheet structure, no structural damping, no initial
     sway, no noise) the LQR tracking the planned reference and the observer's estimate
     along it (``observed_reference``) commands the planned accelerations: its feedback
-    stays below 1e-5 of full scale during the reference (measured 1.4e-6: float32
+    stays below 1e-5 of full scale during the reference (measured 1.5e-6: float32
     actions) and below 2e-3 after it (measured 9e-4: past the reference the estimate's
-    reference assumes the crane exactly at rest, the plan leaves 0.05 mm and the faster
+    reference assumes the crane exactly at rest, the plan leaves 0.005 mm and the faster
     modes), and the crane arrives when the reference ends (the start of the hold). With
     the linear design's reference the feedback has to remove the swing of NL_MOVE
-    (measured: up to 18 % of full scale)."""
+    (measured: up to 4.8 % of full scale during the reference, 65 % after it)."""
     for nonlinear in (True, False):
         env, ctx = _context(structural_damping=0.0)
         p = LQRPolicy(nonlinear_reference=nonlinear)
@@ -143,7 +143,7 @@ def test_lqr_on_its_design_model_applies_the_plan_without_feedback():
             assert info["success"]
             assert info["time_s"] - hold <= n * ctx.control_period + 1e-9
         else:
-            assert max(fb) > 0.05
+            assert max(fb[:n]) > 0.01 and max(fb) > 0.1
 
 
 def test_planned_lqr_arrives_sooner_with_less_sway():

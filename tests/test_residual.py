@@ -289,8 +289,7 @@ def test_wrapper_forwards_reset_infos():
 
 def test_shipped_transport_agent_is_a_residual_on_the_lqr():
     """The shipped policy loads as a residual agent with the residual block of this
-    repository's ``ppo.yml`` (on the base it was trained on: the LQR with the linear
-    design's reference) and arrives in a documented episode."""
+    repository's ``ppo.yml`` and arrives in a documented episode."""
     import yaml
 
     from agents.evaluate import PRETRAINED, SB3Policy, run_episode
@@ -298,8 +297,7 @@ def test_shipped_transport_agent_is_a_residual_on_the_lqr():
     pol = SB3Policy(PRETRAINED / "CraneTransport-v0")
     hp = yaml.safe_load((PRETRAINED.parent / "hyperparams" / "ppo.yml").read_text())
     spec = ResidualSpec.from_config(hp[ENV]["residual"])
-    assert spec == ResidualSpec("LQR", 0.25)
-    assert pol.residual is not None and pol.residual.spec == ResidualSpec("LQR-linear", 0.25)
+    assert pol.residual is not None and pol.residual.spec == spec == ResidualSpec("LQR", 0.25)
     env = gym.make(ENV, **pol.env_kwargs)
     n_obs = env.observation_space.shape[0] + 3
     assert pol.obs_rms.mean.shape == (n_obs,)

@@ -78,6 +78,23 @@ sway: 41.1 s / 31 mm -> 36.6 s / 25 mm (training range), 53.7 s / 34 mm ->
 The reference does not enter the closed loop's eigenvalues
 (:func:`closed_loop`), only its feedforward.
 
+Planned on the nonlinear model (default ``nonlinear_reference=True``): the
+shaped reference is designed on the linearisation at rest, and on the
+nonlinear crane it still ends with the payload swinging (centrifugal and
+Coriolis loads while slewing, the frequency change while hoisting; 146 mm
+mean on 20 validation episodes open loop), which the feedback then had to
+remove after the reference ended (6.5 / 8.5 s of the transport time on the
+validation seeds, training / held out). :func:`agents.baselines.planning.plan_reference`
+corrects the slewing and trolley accelerations by shooting on the nonlinear
+design model until it ends the reference with both pendulum modes at rest
+(0.1 mm), and the modal reference becomes the observer's own estimate along
+that nominal motion (:meth:`LQRPolicy.observed_reference`), so that on the
+design model the feedback is zero and the command is the plan. On the
+validation seeds (30 per range, ``docs/evaluation/validation/README.md``) this
+made the LQR 6.9 +- 0.8 s / 8.8 +- 1.1 s faster with 13 +- 3 mm less residual
+sway on both ranges. ``"LQR-linear"`` (:mod:`agents.baselines`) is the LQR
+without it.
+
 Weights (Bryson's rule, in metres at the payload): 1 m of tangential error
 (``x_tr e_gamma``), trolley or hoist error; 1 m/s of drive speed; 0.1 m of
 payload sway displacement ``(l + l_dp) phi``; full-scale action.

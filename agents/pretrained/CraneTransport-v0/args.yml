@@ -8,7 +8,7 @@ eval_episodes: null
 eval_freq: null
 final_eval_episodes: 10
 hyperparams: None
-log_folder: /tmp/runs5/w0
+log_folder: /tmp/runs7/n0
 n_envs: null
 n_timesteps: 800000
 no_final_eval: true
@@ -17,5 +17,4 @@ num_env_runners: null
 resume: false
 save_freq: null
 seed: 0
-set:
-- residual.scale:0.25
+set: null

@@ -8,7 +8,7 @@ eval_freq: 40000
 eval_episodes: 8
 save_freq: 40000
 residual:
-  base: LQR-linear
+  base: LQR
   scale: 0.25
 policy: MlpPolicy
 n_steps: 256

@@ -1,6 +1,11 @@
-"""Where the LQR's transport time goes (docs/evaluation/validation/README.md, third section).
+"""Where the LQR's transport time goes (docs/evaluation/validation/README.md, third and
+fourth sections).
 
-    python docs/evaluation/validation/lqr_time.py            # both parts, ~3 min on one core
+    python docs/evaluation/validation/lqr_time.py            # both parts, ~8 min on one core
+
+Each part for the LQR with the linear design's reference (``LQR-linear``, the
+LQR of the third section) and with the reference planned on the nonlinear
+model (``LQR``, the fourth section; :mod:`agents.baselines.planning`).
 
 Part 1, the LQR in closed loop on the validation seeds 3000-3029 of each range:
 when its reference ends, when the crane arrives (the start of the hold, as
@@ -18,7 +23,7 @@ import gymnasium as gym
 import numpy as np
 
 import crane_env  # noqa: F401  (registers the envs)
-from agents.baselines.lqr import LQRPolicy
+from agents.baselines import make_baseline
 from agents.policy import context_from_env
 
 ENV = "crane_env/CraneTransport-v0"
@@ -33,13 +38,16 @@ OPEN_LOOP_CASES = {
 }
 
 
-def closed_loop(randomization: str, seeds: range) -> np.ndarray:
+POLICIES = ("LQR-linear", "LQR")
+
+
+def closed_loop(randomization: str, seeds: range, policy: str = "LQR") -> np.ndarray:
     """Per episode: reference end [s], arrival [s], sway at the reference end [m]."""
     env = gym.make(ENV, randomization=randomization)
     rows = []
     for seed in seeds:
         obs, info = env.reset(seed=seed)
-        pol = LQRPolicy()
+        pol = make_baseline(policy)
         pol.reset(context_from_env(env))
         dt = env.unwrapped.core.control_period
         hold = env.unwrapped.core.hold_time
@@ -61,13 +69,13 @@ def closed_loop(randomization: str, seeds: range) -> np.ndarray:
     return np.array(rows)
 
 
-def open_loop(options: dict, seeds: range) -> np.ndarray:
+def open_loop(options: dict, seeds: range, policy: str = "LQR") -> np.ndarray:
     """Per episode: sway [m] at the end of the reference applied without feedback."""
     env = gym.make(ENV)
     out = []
     for seed in seeds:
         env.reset(seed=seed, options=options)
-        pol = LQRPolicy()
+        pol = make_baseline(policy)
         ctx = context_from_env(env)
         pol.reset(ctx)
         a_max = np.asarray(ctx.a_max, dtype=float)
@@ -82,22 +90,26 @@ def open_loop(options: dict, seeds: range) -> np.ndarray:
 
 
 def main() -> None:
-    print("| range | reference ends [s] | arrival [s] | arrival - reference end [s] "
+    print("| policy | range | reference ends [s] | arrival [s] | arrival - reference end [s] "
           "mean / median / max | sway at reference end [mm] mean / max |")  # fmt: skip
-    print("|---|---|---|---|---|")
-    for rng in ("train", "held_out"):
-        r = closed_loop(rng, range(3000, 3030))
-        gap = r[:, 1] - r[:, 0]
-        print(f"| {rng} | {r[:, 0].mean():.1f} | {r[:, 1].mean():.1f} | {gap.mean():.1f} / "
-              f"{np.median(gap):.1f} / {gap.max():.1f} | {1e3 * r[:, 2].mean():.0f} / "
-              f"{1e3 * r[:, 2].max():.0f} |")  # fmt: skip
+    print("|---|---|---|---|---|---|")
+    for policy in POLICIES:
+        for rng in ("train", "held_out"):
+            r = closed_loop(rng, range(3000, 3030), policy)
+            gap = r[:, 1] - r[:, 0]
+            print(f"| {policy} | {rng} | {r[:, 0].mean():.1f} | {r[:, 1].mean():.1f} | "
+                  f"{gap.mean():.1f} / {np.median(gap):.1f} / {gap.max():.1f} | "
+                  f"{1e3 * r[:, 2].mean():.0f} / {1e3 * r[:, 2].max():.0f} |")  # fmt: skip
     print()
     print("| reference applied open loop (training range, seeds 3000-3019) | "
-          "sway at its end [mm] mean / max |")  # fmt: skip
-    print("|---|---|")
+          + " | ".join(f"{p}: sway at its end [mm] mean / max" for p in POLICIES) + " |")
+    print("|---|" + "---|" * len(POLICIES))
     for name, options in OPEN_LOOP_CASES.items():
-        s = open_loop(options, range(3000, 3020))
-        print(f"| {name} | {1e3 * s.mean():.1f} / {1e3 * s.max():.1f} |")
+        cells = []
+        for policy in POLICIES:
+            s = open_loop(options, range(3000, 3020), policy)
+            cells.append(f"{1e3 * s.mean():.1f} / {1e3 * s.max():.1f}")
+        print(f"| {name} | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":
