@@ -102,7 +102,9 @@ def test_planned_reference_keeps_targets_and_limits():
     np.testing.assert_allclose(pos[-1], ctx.target, atol=1e-9)
     np.testing.assert_allclose(vel[-1], 0.0, atol=1e-12)
     assert np.all(np.abs(p.ref_acc) <= ctx.a_max)
-    assert np.all(np.abs(p.plan.states[:, 23:26]) <= ctx.v_max)
+    assert np.all(np.abs(vel) <= ctx.v_max)
+    # the design model's drives followed the plan (no clipping by its drive limits)
+    np.testing.assert_allclose(p.plan.states[:, 10:13], pos, atol=1e-6)
     linear = LQRPolicy(nonlinear_reference=False)
     linear.reset(ctx)
     np.testing.assert_array_equal(p.ref_acc[:, 2], linear.ref_acc[:, 2])  # hoist unchanged
@@ -161,8 +163,10 @@ def test_planned_lqr_arrives_sooner_with_less_sway():
 def test_plan_falls_back_to_the_linear_reference():
     """Where the plan cannot be used the LQR keeps the linear design's reference exactly,
     says why (``plan.reason``) and warns: an unshaped short trolley move (less than a
-    pendulum period; a shaper lengthens every move by one) and an iteration that may
-    not run."""
+    pendulum period; a shaper lengthens every move by one), a reference at the speed
+    limits (the correction would exceed them; the design model clamps its drives, so
+    the plan would otherwise converge on a clipped motion), a correction beyond the
+    acceleration limits and an iteration that may not run."""
     short = {**NL_MOVE, "trolley_target": 29.5, "slewing_target": 0.0, "rope_target": 20.0}
     _, ctx = _context(short)
     p = LQRPolicy(reference_shaper=None)
@@ -174,8 +178,19 @@ def test_plan_falls_back_to_the_linear_reference():
     for key in ("ref_acc", "ref_err", "ref_vel", "ref_eta"):
         np.testing.assert_array_equal(getattr(p, key), getattr(q, key))
     _, ctx = _context()
+    p = LQRPolicy(speed_fraction=1.0)
+    with pytest.warns(UserWarning, match="speeds exceed the drive limits"):
+        p.reset(ctx)
+    q = LQRPolicy(speed_fraction=1.0, nonlinear_reference=False)
+    q.reset(ctx)
+    np.testing.assert_array_equal(p.ref_acc, q.ref_acc)
     q = LQRPolicy(nonlinear_reference=False)
     q.reset(ctx)
+    # limits just above the reference's own peaks: only the correction can exceed them
+    tight = np.abs(q.ref_acc).max(axis=0) * (1 + 1e-6)
+    out = plan_reference(ctx.model, ctx.start, ctx.target, q.ref_acc, ctx.control_period,
+                         tight, ctx.v_max)  # fmt: skip
+    assert not out.ok and "accelerations exceed" in out.reason
     out = plan_reference(ctx.model, ctx.start, ctx.target, q.ref_acc, ctx.control_period,
                          ctx.a_max, ctx.v_max, max_iter=0)  # fmt: skip
     assert not out.ok and "no convergence" in out.reason

@@ -374,8 +374,9 @@ class LQRPolicy:
         Re-plan the shaped reference on the nonlinear design model so that it
         ends without swing (:func:`agents.baselines.planning.plan_reference`), and
         track the observer's estimate along that plan as modal reference
-        (:meth:`observed_reference`); False: the linear design's reference and
-        modal response (:meth:`modal_response`).
+        (:meth:`observed_reference`; with ``modal_reference`` False the plan is
+        used with a zero pendulum reference); False: the linear design's reference
+        and modal response (:meth:`modal_response`).
     name
         Policy name.
 
@@ -606,7 +607,12 @@ class LQRPolicy:
         :meth:`act` runs on the rope angles and rates of these states with ``table``
         as known input, and on past the reference with the crane at rest on its
         target (the plan left the pendulum modes at rest), until its pendulum-mode
-        estimate has settled (:data:`SETTLED`, at most :data:`TAIL_MAX` s). On the
+        estimate has settled (:data:`SETTLED`) or :data:`TAIL_MAX` s have passed. The
+        slow filter lags the swing of the planned motion (measured: 3.5 mrad of
+        estimated swing at the end of a reference that left none) and its estimate
+        decays by about 0.7 % per step, so the tail usually runs the whole
+        :data:`TAIL_MAX`; the filter in the episode has the same lag, which the
+        reference thereby accounts for. On the
         design model started at rest the LQR's modal deviation ``z[6:]`` is then zero
         along the reference (and nearly so after it), and its command is the planned
         feedforward: the swing the nonlinear crane has along the plan (centrifugal

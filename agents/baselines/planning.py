@@ -25,9 +25,11 @@ the linearisation at the target, eq. (39), are at rest when the reference
 ends: ``(eta_k, deta_k) = (0, 0)`` for the lowest slewing and radial pendulum
 mode, mass-normalised, relative to the position of rest (38). The
 coefficients solve this by a chord (simplified Newton) iteration with a
-finite-difference Jacobian, all on the nonlinear model; it converges
-linearly by about two orders of magnitude per iteration (measured on
-validation episodes).
+finite-difference Jacobian, all on the nonlinear model. Within the
+randomisation ranges it converges by about two orders of magnitude per
+iteration (1-2 iterations on the validation episodes); far outside them
+(e.g. hoisting 28 -> 2 m) convergence slows to a few times per iteration and
+the plan may fail its tolerance, and the LQR then keeps the linear reference.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agents.baselines.trapezoid import integrate_profile
 from crane_env.kernels import OK
 from crane_env.modal import ModalResult, modal_analysis
 from crane_env.model import BatchModel, CraneModel
@@ -184,7 +187,9 @@ def plan_reference(
         With ``ok`` False (and the input table) where the reference is too short to
         carry the correction (less than one period of the slower pendulum mode), the
         Jacobian is singular, the simulation fails, the iteration does not reach
-        ``tol`` or the planned table leaves the drive limits.
+        ``tol``, the planned table leaves the drive limits or the design model's
+        drive limits clip its motion (more than 1e-6 rad or m from the planned
+        drive positions and speeds).
     """
     table = np.asarray(table, dtype=np.float64)
     n = len(table)
@@ -213,7 +218,7 @@ def plan_reference(
     states = X[0]
     it = 0
     planned = table
-    while swing > tol and it < max_iter:
+    while not swing <= tol and it < max_iter:  # (a NaN swing does not count as converged)
         c = c - np.linalg.solve(J, e)
         planned = table + np.tensordot(c, basis, axes=1)
         Xi, status = simulate_table(model, x0, planned[None], T)
@@ -223,10 +228,16 @@ def plan_reference(
         states = Xi[0]
         e = pendulum_state(res, states[-1])
         swing = pendulum_swing(res, model, e)
-    if swing > tol:
+    if not swing <= tol:
         return failed(f"no convergence in {max_iter} iterations", (swing0, swing), it, c)
     if np.any(np.abs(planned) > a_max * (1 + 1e-12)):
         return failed("planned accelerations exceed the drive limits", (swing0, swing), it, c)
-    if np.any(np.abs(states[:, 23:26]) > v_max * (1 + 1e-12)):
+    pos, vel = integrate_profile(planned, start, T)  # exact at the control instants (ZOH)
+    if np.any(np.abs(vel) > v_max * (1 + 1e-12)):
         return failed("planned speeds exceed the drive limits", (swing0, swing), it, c)
+    # the design model clamps its drives (speed, position limits): the simulated motion
+    # must be the planned one, or the plan was made on a clipped motion
+    if (np.abs(states[:, 10:13] - pos).max() > 1e-6
+            or np.abs(states[:, 23:26] - vel).max() > 1e-6):  # fmt: skip
+        return failed("the drive limits clipped the planned motion", (swing0, swing), it, c)
     return PlannedReference(planned, states, (swing0, swing), c, it, True)
