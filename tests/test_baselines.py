@@ -251,15 +251,16 @@ def _tracking(policy: LQRPolicy) -> tuple[float, float, float]:
 
 
 def test_lqr_modal_reference_keeps_the_crane_on_its_reference():
-    """Two-degree-of-freedom reference (module docstring of agents.baselines.lqr): with the
+    """Two-degree-of-freedom reference (module docstring of agents.baselines.lqr), on the
+    linear design's reference (the planned one: tests/test_planning.py): with the
     design model's modal response as pendulum reference, the feedback no longer holds the
     payload back against the swing the reference accelerations must cause. Measured:
     largest deviation from the reference 0.22 m (3.7 m with a zero pendulum reference),
     arrival (start of the hold) 1.0 s after the 35.5 s reference ended (20.4 s later with a
     zero pendulum reference). The bound 3 s is a third of the pendulum period (9 s): the
     arrival is not a settling of the swing afterwards."""
-    dev, t_ref, t_arr = _tracking(LQRPolicy())
-    dev0, _, t_arr0 = _tracking(LQRPolicy(modal_reference=False))
+    dev, t_ref, t_arr = _tracking(LQRPolicy(nonlinear_reference=False))
+    dev0, _, t_arr0 = _tracking(LQRPolicy(modal_reference=False, nonlinear_reference=False))
     assert dev < 0.1 * dev0 and dev < 0.5
     assert t_arr < t_ref + 3.0 < t_arr0
 
@@ -442,8 +443,9 @@ def _lqr_episode(env, seed: int) -> dict:
 def test_lqr_transports_with_less_sway_than_trapezoid(seed):
     """Training-range episodes: the LQR arrives (env success) with little residual sway.
 
-    Measured (seeds 0, 1, 2): LQR arrives (end of the hold) after 40.3 / 49.6 / 40.2 s
-    with info["sway_m"] 0.007 / 0.021 / 0.011 m; the trapezoid (16.0 / 26.7 / 24.2 s)
+    Measured (seeds 0, 1, 2): LQR arrives (end of the hold) after 29.3 / 42.2 / 37.4 s
+    with info["sway_m"] 0.020 / 0.022 / 0.007 m (40.3 / 49.6 / 40.2 s, 0.007 / 0.021 /
+    0.011 m with the linear design's reference); the trapezoid (16.0 / 26.7 / 24.2 s)
     leaves 0.74 / 3.73 / 2.79 m (mean over 10 s after its profile).
     """
     env = gym.make("crane_env/CraneTransport-v0", max_episode_steps=1500)
