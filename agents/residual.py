@@ -42,6 +42,23 @@ observation measures it (``sqrt((x_tr e_gamma)^2 + e_x^2 + e_l^2)``). Inside
 park it just outside the env's position tolerance (a learned bias balancing
 the LQR's small final pull).
 
+Reward shaping (``shaping``, training only): the env's reward measures the
+sway left at arrival once per episode (``arrival_sway``), late for a signal
+that the agent's corrections earn or lose step by step. The sway the base
+LQR's plan does not have, :meth:`agents.baselines.lqr.LQRPolicy.unplanned_sway`
+``s_u`` [m] (the simulated crane's true rope angles against the nominal plan's:
+privileged information, in the reward only, never in the observation), gives a
+dense one. With ``shaping = {"potential": w}`` the reward gets the
+potential-based term ``gamma Phi(s') - Phi(s)``, ``Phi = -w s_u / 0.1 m``
+(``Phi = 0`` at the end of an episode; Ng, Harada and Russell, "Policy
+invariance under reward transformations", ICML 1999): the discounted return
+changes only by ``-Phi(s_0)``, so the best policy stays the best. With
+``{"penalty": w}`` the reward gets ``-w (s_u / 0.1 m) dt`` per control period
+``dt`` instead (none on an episode's last step), which does change the
+objective, towards removing unplanned sway early. Either is in
+``info["reward_terms"]["shaping"]``; the evaluation env of training and
+:mod:`agents.evaluate` get the env's reward unshaped.
+
 A zero residual reproduces the base controller exactly (tested), so a
 residual agent starts at the baseline's performance and training can only be
 judged by whether it improves on it.
@@ -68,6 +85,10 @@ from agents.policy import EpisodeContext, context_from_episode
 RESIDUAL_BASES = ("LQR", "LQR-linear")
 #: What the residual acts on: the drive command, or the base controller's reference.
 RESIDUAL_ON = ("action", "reference")
+#: Kinds of reward shaping on the base controller's unplanned sway (module docstring).
+SHAPING_KINDS = ("potential", "penalty")
+#: Sway [m] per unit of the shaping weight (as the env's ``arrival_sway`` tolerance).
+SHAPING_SWAY = 0.1
 
 
 @dataclass(frozen=True)
@@ -91,6 +112,10 @@ class ResidualSpec:
         ``"action"``: the residual adds to the drive command; ``"reference"``: it
         also shifts the base controller's reference (module docstring), and the
         agent observes the shift (6 more entries).
+    shaping
+        ``(kind, w)``, kind one of :data:`SHAPING_KINDS`, weight ``w >= 0`` per
+        :data:`SHAPING_SWAY` of unplanned sway: reward shaping in training (module
+        docstring; ``{kind: w}`` in the config); None: the env's reward as it is.
     """
 
     base: str = "LQR"
@@ -98,6 +123,7 @@ class ResidualSpec:
     fade: tuple[float, float] | None = None
     base_state: bool = False
     acts_on: str = "action"
+    shaping: tuple[str, float] | None = None
 
     def __post_init__(self) -> None:
         if self.base not in RESIDUAL_BASES:
@@ -111,8 +137,10 @@ class ResidualSpec:
         object.__setattr__(self, "scale", float(self.scale))
         if self.fade is not None:
             f = self.fade
-            ok = isinstance(f, (list, tuple)) and len(f) == 2 and all(
-                isinstance(v, numbers.Real) and not isinstance(v, bool) for v in f
+            ok = (
+                isinstance(f, (list, tuple))
+                and len(f) == 2
+                and all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in f)
             )
             if not (ok and 0.0 <= float(f[0]) < float(f[1]) < math.inf):
                 raise ValueError(
@@ -127,14 +155,34 @@ class ResidualSpec:
             raise ValueError(
                 f"residual.acts_on must be one of {list(RESIDUAL_ON)}, got {self.acts_on!r}"
             )
+        if self.shaping is not None:
+            sh = self.shaping
+            if isinstance(sh, dict):
+                sh = tuple(sh.items())[0] if len(sh) == 1 else None
+            ok = (
+                isinstance(sh, (list, tuple))
+                and len(sh) == 2
+                and sh[0] in SHAPING_KINDS
+                and isinstance(sh[1], numbers.Real)
+                and not isinstance(sh[1], bool)
+                and 0.0 <= float(sh[1]) < math.inf
+            )
+            if not ok:
+                raise ValueError(
+                    f"residual.shaping must be {{kind: weight}} with kind one of "
+                    f"{list(SHAPING_KINDS)} and a weight >= 0, got {self.shaping!r}"
+                )
+            object.__setattr__(self, "shaping", (str(sh[0]), float(sh[1])))
 
     @property
     def n_extra(self) -> int:
         """Entries the agent's observation has beyond the env's."""
         from agents.baselines.lqr import N_STATE_FEATURES
 
-        return 3 + (N_STATE_FEATURES if self.base_state else 0) + (
-            6 if self.acts_on == "reference" else 0
+        return (
+            3
+            + (N_STATE_FEATURES if self.base_state else 0)
+            + (6 if self.acts_on == "reference" else 0)
         )
 
     @classmethod
@@ -144,11 +192,11 @@ class ResidualSpec:
             return None
         if not isinstance(spec, dict):
             raise ValueError(f"residual: expected a mapping {{base, scale}}, got {spec!r}")
-        unknown = set(spec) - {"base", "scale", "fade", "base_state", "acts_on"}
+        unknown = set(spec) - {"base", "scale", "fade", "base_state", "acts_on", "shaping"}
         if unknown:
             raise ValueError(
                 f"residual: unknown key(s) {sorted(unknown)}; expected base, scale "
-                "(and fade, base_state, acts_on)"
+                "(and fade, base_state, acts_on, shaping)"
             )
         missing = {"base", "scale"} - set(spec)
         if missing:
@@ -156,9 +204,13 @@ class ResidualSpec:
         return cls(**spec)
 
     def to_config(self) -> dict[str, Any]:
-        """The mapping stored in ``config.yml`` (``fade``, ``base_state`` and ``acts_on`` only
-        when not the default)."""
+        """The mapping stored in ``config.yml`` (``fade``, ``base_state``, ``acts_on`` and
+        ``shaping`` only when not the default)."""
         out = asdict(self)
+        if self.shaping is None:
+            del out["shaping"]
+        else:
+            out["shaping"] = {self.shaping[0]: self.shaping[1]}
         if self.fade is None:
             del out["fade"]
         else:
@@ -224,6 +276,12 @@ class ResidualController:
         self.authority = fade_factor(self.spec.fade, obs)
         return out
 
+    def unplanned_sway(self, x: np.ndarray, energy) -> float:
+        """Sway [m] of the simulated crane's true state ``x`` (at the last :meth:`observe`;
+        ``energy`` its :class:`crane_env.modal.ModalEnergy`) that the base controller's
+        plan does not have (:meth:`agents.baselines.lqr.LQRPolicy.unplanned_sway`)."""
+        return float(self.base.unplanned_sway(x, energy))
+
     def combine(self, residual: np.ndarray) -> np.ndarray:
         """Action to apply for the agent's ``residual``; tells the base controller."""
         r = np.clip(np.asarray(residual, dtype=np.float64), -1.0, 1.0)
@@ -246,13 +304,21 @@ def residual_observation_space(space, spec: ResidualSpec | None = None):
     return spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
 
 
-def ResidualVecEnv(venv, spec: ResidualSpec):  # noqa: N802 - class factory (SB3 is optional)
+def ResidualVecEnv(  # noqa: N802 - class factory (SB3 is optional)
+    venv, spec: ResidualSpec, gamma: float | None = None
+):
     """SB3 ``VecEnv`` wrapper: the agent's actions are residuals on ``spec.base``.
 
     ``venv`` is the adapter of :func:`crane_env.envs.vector.make_sb3_vec_env`
     (its ``inner`` vector env gives each row's episode, from which the base
-    controller is designed at every reset, including autoresets).
+    controller is designed at every reset, including autoresets). ``gamma``:
+    the agent's discount, which the ``potential`` shaping needs; the reward is
+    shaped (``spec.shaping``) only when it is given, so an evaluation env leaves
+    it out.
     """
+    shaping = spec.shaping if gamma is not None else None
+    if shaping is not None and not 0.0 < gamma <= 1.0:
+        raise ValueError(f"ResidualVecEnv: gamma must be in (0, 1], got {gamma!r}")
     from stable_baselines3.common.vec_env import VecEnvWrapper
 
     class _Residual(VecEnvWrapper):
@@ -264,6 +330,8 @@ def ResidualVecEnv(venv, spec: ResidualSpec):  # noqa: N802 - class factory (SB3
             self.residual_spec = spec
             self.controllers = [ResidualController(spec) for _ in range(venv.num_envs)]
             self._applied = np.zeros((venv.num_envs, 3), dtype=np.float32)
+            self._phi = np.zeros(venv.num_envs)  # shaping potential of the current state
+            self._dt = float(venv.inner.core.control_period)
 
         def _context(self, i: int) -> EpisodeContext:
             inner = self.venv.inner
@@ -276,7 +344,20 @@ def ResidualVecEnv(venv, spec: ResidualSpec):  # noqa: N802 - class factory (SB3
             for i, c in enumerate(self.controllers):
                 c.reset(self._context(i))
                 out.append(c.observe(obs[i], self.venv.reset_infos[i]))
+                self._phi[i] = self._potential(i)
             return np.stack(out)
+
+        def _potential(self, i: int) -> float:
+            if shaping is None:
+                return 0.0
+            ep = self.venv.inner.episodes[i]  # true state of the observation just made
+            return -shaping[1] * self.controllers[i].unplanned_sway(ep.x, ep.energy) / SHAPING_SWAY
+
+        def _shape(self, i: int, done: bool, phi_next: float) -> float:
+            """The shaping term of row ``i``'s step (module docstring)."""
+            if shaping[0] == "potential":
+                return gamma * (0.0 if done else phi_next) - self._phi[i]
+            return phi_next * self._dt
 
         def step_async(self, actions) -> None:
             a = np.asarray(actions)
@@ -286,6 +367,8 @@ def ResidualVecEnv(venv, spec: ResidualSpec):  # noqa: N802 - class factory (SB3
 
         def step_wait(self):
             obs, rew, done, infos = self.venv.step_wait()
+            if shaping is not None:
+                rew = np.array(rew, dtype=np.float64)
             out = []
             for i, c in enumerate(self.controllers):
                 infos[i]["applied_action"] = self._applied[i].copy()
@@ -298,7 +381,17 @@ def ResidualVecEnv(venv, spec: ResidualSpec):  # noqa: N802 - class factory (SB3
                     out.append(c.observe(obs[i], self.venv.reset_infos[i]))
                 else:
                     out.append(c.observe(obs[i], infos[i]))
+                if shaping is not None:
+                    # the terminal state is gone (same-step autoreset): Phi = 0 there
+                    phi_next = 0.0 if done[i] else self._potential(i)
+                    f = self._shape(i, bool(done[i]), phi_next)
+                    rew[i] += f
+                    terms = infos[i].get("reward_terms")
+                    if isinstance(terms, dict):
+                        terms["shaping"] = f
+                    # after an episode's end the next step starts from the new episode
+                    self._phi[i] = self._potential(i) if done[i] else phi_next
             self.reset_infos = self.venv.reset_infos
-            return np.stack(out), rew, done, infos
+            return np.stack(out), rew.astype(np.float32) if shaping else rew, done, infos
 
     return _Residual()

@@ -12,7 +12,8 @@ when it exists; ``--resume`` continues the newest one):
   ``command.txt`` (the command line);
 * ``tb/`` TensorBoard logs; ``checkpoints/`` (written atomically, with the
   ``VecNormalize`` statistics and the step count); ``best_model.zip`` from the
-  ``EvalCallback`` on the held-out range; ``final_model.zip`` and
+  ``EvalCallback`` on the held-out range (the same episodes at every evaluation:
+  :func:`same_episodes_eval_callback`); ``final_model.zip`` and
   ``vecnormalize.pkl``; ``evaluation.json`` / ``evaluation.md`` at the end.
 
 ``--resume`` continues an interrupted run from its last checkpoint.
@@ -142,11 +143,14 @@ def make_env(
     randomization: str = "train",
     training: bool = True,
     residual: dict | None = None,
+    gamma: float = 0.99,
 ):
     """SB3 VecEnv (N cranes in one compiled call), optionally wrapped in VecNormalize.
 
     ``residual``: the run's ``residual:`` block ({base, scale}); the agent then
-    learns a correction of that controller (:mod:`agents.residual`).
+    learns a correction of that controller (:mod:`agents.residual`), with its
+    reward shaping (``shaping``) in training only. ``gamma``: the agent's
+    discount (reward normalisation, potential shaping).
     """
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
@@ -161,11 +165,11 @@ def make_env(
     venv = make_sb3_vec_env(env_id, n_envs=n_envs, seed=seed, **kwargs)
     spec = ResidualSpec.from_config(residual)
     if spec is not None:
-        venv = ResidualVecEnv(venv, spec)
+        venv = ResidualVecEnv(venv, spec, gamma=gamma if training else None)
     venv = VecMonitor(venv)
     if normalize:
         venv = VecNormalize(
-            venv, training=training, norm_obs=True, norm_reward=training, gamma=0.99
+            venv, training=training, norm_obs=True, norm_reward=training, gamma=gamma
         )
     return venv
 
@@ -228,6 +232,28 @@ def last_checkpoint(folder: Path) -> Path | None:
     return target if (target / "model.zip").exists() else None
 
 
+def same_episodes_eval_callback(eval_env, eval_seed: int, **kwargs):
+    """SB3 ``EvalCallback`` that evaluates on the same held-out episodes every time.
+
+    The stock callback continues the evaluation env's episode stream, so each
+    evaluation sees other randomised cranes and the "best" model is partly the
+    one that drew the easiest ones (transport episodes differ far more between
+    themselves than a residual agent's corrections change them). Reseeding the
+    env with ``eval_seed`` before every evaluation makes the evaluations paired:
+    same cranes, same initial sway, deterministic policy, so the mean rewards in
+    ``eval/evaluations.npz`` differ only by what the policy does.
+    """
+    from stable_baselines3.common.callbacks import EvalCallback
+
+    class _Cb(EvalCallback):
+        def _on_step(self) -> bool:
+            if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
+                self.eval_env.seed(eval_seed)
+            return super()._on_step()
+
+    return _Cb(eval_env, **kwargs)
+
+
 class SaveVecNormalizeOnBest:
     """``callback_on_new_best``: save the VecNormalize statistics that go with best_model.zip."""
 
@@ -283,7 +309,7 @@ def train(args: argparse.Namespace, argv: list[str]) -> Path:
     """Run (or resume) one training run; returns its folder."""
     import torch
     from stable_baselines3 import PPO, SAC, TD3
-    from stable_baselines3.common.callbacks import CallbackList, EvalCallback
+    from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import VecNormalize
 
     torch.set_num_threads(1)
@@ -339,7 +365,10 @@ def train(args: argparse.Namespace, argv: list[str]) -> Path:
         )
     _atomic_write(folder / "config.yml", _yaml().safe_dump(config, sort_keys=False))
 
-    venv = make_env(args.env, n_envs, args.seed, env_kwargs, normalize, residual=residual)
+    gamma = float(hp.get("gamma", 0.99))
+    venv = make_env(
+        args.env, n_envs, args.seed, env_kwargs, normalize, residual=residual, gamma=gamma
+    )
     eval_env = make_env(
         args.env,
         min(n_envs, 4),
@@ -372,8 +401,9 @@ def train(args: argparse.Namespace, argv: list[str]) -> Path:
             tensorboard_log=str(folder / "tb"), verbose=0, **kwargs,
         )  # fmt: skip
     remaining = max(0, n_timesteps - done)
-    eval_cb = EvalCallback(
-        eval_env, n_eval_episodes=eval_episodes, eval_freq=max(eval_freq // n_envs, 1),
+    eval_cb = same_episodes_eval_callback(
+        eval_env, args.seed + 10_000, n_eval_episodes=eval_episodes,
+        eval_freq=max(eval_freq // n_envs, 1),
         best_model_save_path=str(folder), log_path=str(folder / "eval"), deterministic=True,
         verbose=0, callback_on_new_best=SaveVecNormalizeOnBest(folder / "best_vecnormalize.pkl"),
     )  # fmt: skip

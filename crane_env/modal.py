@@ -1151,6 +1151,31 @@ class ModalEnergy:
         )
         return modes, groups
 
+    def mode_sways(self, x: np.ndarray) -> np.ndarray:
+        """Payload sway [m] each mode's energy at ``x`` stands for (order of
+        :attr:`directions`): ``s_k = sqrt(SW_k E_k)``, SW interpolated as in
+        :meth:`groups`, whose sway is their root sum of squares."""
+        E = np.maximum(self.mode_energies(x), 0.0)
+        i, s = _cell(self.xs, float(x[11]))
+        j, t = _cell(self.ls, float(x[12]))
+        S = self.SW
+        c = (1 - s) * (1 - t) * S[i, j] + s * (1 - t) * S[i + 1, j]
+        c = c + (1 - s) * t * S[i, j + 1] + s * t * S[i + 1, j + 1]
+        return np.sqrt(c * E)
+
+    def lowest_pendulum_modes(self, x_tr: float, l: float) -> list[int]:
+        """Indices (order of :attr:`directions`) of the lowest pendulum mode in each
+        direction that has one, at the grid node nearest to (x_tr [m], l [m])."""
+        i, s = _cell(self.xs, x_tr)
+        j, t = _cell(self.ls, l)
+        ii, jj = i + (1 if s > 0.5 else 0), j + (1 if t > 0.5 else 0)
+        out = []
+        for d in dict.fromkeys(self.directions):
+            ks = [k for k, dk in enumerate(self.directions) if dk == d and self.PEND[ii, jj, k]]
+            if ks:
+                out.append(min(ks, key=lambda k: self.W2[ii, jj, k]))
+        return out
+
     def rest(self, x_tr: float, l: float) -> np.ndarray:
         """Interpolated position of rest q_0 (n_m) at (x_tr, l)."""
         i, s = _cell(self.xs, x_tr)

@@ -106,6 +106,24 @@ def test_resume_after_interruption(tmp_path):
     assert info["num_timesteps"] >= done + 1024
 
 
+def test_evaluations_see_the_same_episodes(tmp_path):
+    """Every EvalCallback evaluation runs the same held-out episodes: a policy that does not
+    change (learning rate 0, no normalisation) scores the same each time, while its episodes
+    differ from one another (the stock callback would draw new ones every time)."""
+    import numpy as np
+
+    args = ["-n", "1536", "-f", str(tmp_path), "--env-kwargs", "max_episode_steps:30",
+            "--set", "learning_rate:0.0", "normalize:false", "--n-envs", "2", "--no-progress",
+            "--no-final-eval", "--eval-freq", "512", "--eval-episodes", "2"]  # fmt: skip
+    out = _train(args)
+    assert out.returncode == 0, out.stderr
+    h = np.load(tmp_path / "ppo" / "CraneTransport-v0_0" / "eval" / "evaluations.npz")
+    res = h["results"]
+    assert res.shape == (3, 2)
+    assert res[0, 0] != res[0, 1]  # two different cranes
+    np.testing.assert_array_equal(res[1:], np.broadcast_to(res[0], res[1:].shape))
+
+
 def test_hyperparams_have_default_block():
     from agents.train import load_hyperparams
 

@@ -358,6 +358,31 @@ def test_sway_of_a_mode_is_its_payload_displacement(energy, model):
     assert energy.sway(x) == pytest.approx(np.hypot(d[i], d[j]), rel=1e-3)
 
 
+def test_mode_sways_add_up_to_the_sway_and_pick_the_pendulum_modes(energy, model):
+    """Per-mode sways add in squares to :meth:`sway` (off the grid nodes too); a state in
+    one mode sways in that mode only; the lowest pendulum mode per direction is the one
+    the modal analysis calls the (first) pendulum mode of that direction."""
+    x_tr, l = 0.5 * (energy.xs[3] + energy.xs[4]), energy.ls[4]
+    res = modal.modal_analysis(model, x_tr, l)
+    rng = np.random.default_rng(0)
+    x = res.x0.copy()
+    x[:10] += 1e-3 * res.shapes @ rng.standard_normal(res.n_modes)
+    x[13:23] += 1e-3 * res.shapes @ rng.standard_normal(res.n_modes)
+    s = energy.mode_sways(x)
+    assert s.shape == (energy.n_modes,) and np.all(s >= 0)
+    assert np.sqrt(np.sum(s**2)) == pytest.approx(energy.sway(x), rel=1e-12)
+    ks = energy.lowest_pendulum_modes(x_tr, l)
+    assert sorted(energy.directions[k] for k in ks) == ["radial", "slewing"]
+    for k in ks:
+        d = energy.directions[k]
+        j = int(res.modes(direction=d, kind="pendulum")[0])
+        assert np.sqrt(energy.W2[3, 4, k]) == pytest.approx(res.omega[j], rel=0.05)
+        one = res.x0.copy()
+        one[:10] += 1e-3 * res.shapes[:, j]
+        sw = energy.mode_sways(one)
+        assert sw[k] == pytest.approx(energy.sway(one), rel=1e-3)  # that mode, and only it
+
+
 def test_hook_only_sway_is_the_hook_pendulum(params):
     """No payload: the sway is the hook's swing, sqrt(2 E l / (m_h g)) for the pendulum
     mode's energy E (tolerance 1 %: the structure's share of the mode)."""

@@ -336,3 +336,122 @@ def test_residual_spec_round_trip_with_fade():
     assert s.to_config() == {"base": "LQR", "scale": 0.5, "fade": [0.3, 0.6]}
     assert ResidualSpec.from_config(s.to_config()) == s
     assert "fade" not in ResidualSpec().to_config()  # older run configs stay as they were
+
+
+# ------------------------------------------------------------------ reward shaping
+def _lqr_episode_start(randomization: dict, seed: int, base: str = "LQR"):
+    env = gym.make(ENV, randomization=randomization)
+    obs, info = env.reset(seed=seed)
+    pol = make_baseline(base)
+    pol.reset(context_from_env(env))
+    return env, pol, obs, info
+
+
+@pytest.mark.parametrize("theta", [0.0, 0.01])
+def test_unplanned_sway_known_answers(theta):
+    """At the start the crane is where the plan is, plus the initial rope angle theta
+    (upper and sling rope together): the unplanned sway is theta (l + l_dp), to small-angle
+    and basis-interpolation accuracy, and 0 without one; after the reference it is the env's
+    own sway of the state; the linear reference has no plan and gives 0."""
+    from crane_env.envs.randomization import STIFFNESS_KEYS
+
+    nominal = {k: 1.0 for k in STIFFNESS_KEYS}  # the design model's structure
+    env, pol, obs, info = _lqr_episode_start({**nominal, "initial_sway": theta}, seed=2)
+    ep = env.unwrapped.episode
+    a = pol.act(obs, info)
+    L = ep.x[12] + ep.model.op.sling_length
+    s0 = pol.unplanned_sway(ep.x, ep.energy)
+    # small angle: the modal sway of a rope angle theta is L sin(theta) to O(theta^2)
+    assert s0 == pytest.approx(theta * L, rel=1e-2, abs=1e-6)
+    n = len(pol.plan.states)
+    values = []
+    for _ in range(n + 20):
+        obs, _, term, trunc, info = env.step(a)
+        a = pol.act(obs, info)
+        values.append(pol.unplanned_sway(ep.x, ep.energy))
+        assert not (term or trunc)
+    assert values[-1] == ep.energy.sway(ep.x) and np.all(np.isfinite(values))
+    if theta == 0.0:  # the design model's structure: the crane follows the plan, up to
+        # the env's structural damping (1 %), which the design model has not (0.8 mm seen)
+        assert max(values[: n - 2]) < 2e-3  # values[i]: control instant i + 1
+    env.close()
+    env, lin, obs, info = _lqr_episode_start({"initial_sway": theta}, seed=2, base="LQR-linear")
+    lin.act(obs, info)
+    assert lin.unplanned_sway(env.unwrapped.episode.x, env.unwrapped.episode.energy) == 0.0
+    with pytest.raises(RuntimeError, match="preceding act"):
+        make_baseline("LQR").unplanned_sway(ep.x, ep.energy)
+
+
+def _shaped_run(kind: str, gamma: float | None, n: int, seed: int = 5, steps: int = 40):
+    spec = ResidualSpec(scale=0.25, shaping={kind: 20.0})
+    venv = ResidualVecEnv(
+        make_sb3_vec_env(ENV, n_envs=1, seed=seed, max_episode_steps=steps), spec, gamma=gamma
+    )
+    venv.reset()
+    phi0 = float(venv._phi[0])
+    rows = []
+    for _ in range(n):
+        venv.step_async(np.zeros((1, 3)))
+        _, rew, done, infos = venv.step_wait()
+        rows.append((float(rew[0]), infos[0]["reward_terms"].get("shaping"), bool(done[0]),
+                     infos[0]["applied_action"]))  # fmt: skip
+    venv.close()
+    return phi0, rows
+
+
+def test_potential_shaping_telescopes_and_leaves_the_closed_loop():
+    """gamma = 1: the shaping terms of an episode sum to -Phi(s_0) exactly (Phi = 0 at its
+    end), so the return changes by a constant per episode; the rewards are the unshaped
+    ones plus the terms; the actions are those of the unshaped run."""
+    phi0, shaped = _shaped_run("potential", 1.0, 40)
+    _, plain = _shaped_run("potential", None, 40)
+    assert phi0 < -1.0  # the training range's initial sway (seed 5) is there to remove
+    assert [r[2] for r in shaped] == [False] * 39 + [True]
+    assert all(p[1] is None for p in plain)  # no gamma (evaluation env): no shaping
+    terms = np.array([r[1] for r in shaped])
+    assert terms.sum() == pytest.approx(-phi0, rel=1e-9)
+    expected = [p[0] + t for p, t in zip(plain, terms, strict=True)]
+    np.testing.assert_allclose([r[0] for r in shaped], expected, rtol=1e-6, atol=1e-5)  # float32
+    np.testing.assert_array_equal(np.array([r[3] for r in shaped]), [p[3] for p in plain])
+
+
+def test_penalty_shaping_is_the_unplanned_sway_per_step():
+    """The penalty is -w s_u / 0.1 m dt after every step but an episode's last."""
+    spec = ResidualSpec(scale=0.25, shaping={"penalty": 20.0})
+    venv = ResidualVecEnv(make_sb3_vec_env(ENV, n_envs=1, seed=5, max_episode_steps=30), spec,
+                          gamma=0.99)  # fmt: skip
+    venv.reset()
+    ep_dt = venv.venv.inner.core.control_period
+    for k in range(30):
+        venv.step_async(np.zeros((1, 3)))
+        _, _, done, infos = venv.step_wait()
+        f = infos[0]["reward_terms"]["shaping"]
+        if done[0]:
+            assert f == 0.0 and k == 29
+            break
+        ep = venv.venv.inner.episodes[0]
+        s_u = venv.controllers[0].unplanned_sway(ep.x, ep.energy)
+        assert s_u > 0.0 and f == pytest.approx(-20.0 * s_u / 0.1 * ep_dt, rel=1e-12)
+    venv.close()
+
+
+@pytest.mark.parametrize(
+    "shaping",
+    [{"potential": -1.0}, {"bonus": 1.0}, {"potential": 1.0, "penalty": 1.0}, 3.0,
+     {"potential": True}, ("potential", float("inf"))],
+)  # fmt: skip
+def test_residual_shaping_errors(shaping):
+    with pytest.raises(ValueError, match="residual.shaping must be"):
+        ResidualSpec.from_config({"base": "LQR", "scale": 0.5, "shaping": shaping})
+
+
+def test_residual_spec_round_trip_with_shaping():
+    s = ResidualSpec.from_config({"base": "LQR", "scale": 0.25, "shaping": {"potential": 20}})
+    assert s.shaping == ("potential", 20.0)
+    assert s.to_config()["shaping"] == {"potential": 20.0}
+    assert ResidualSpec.from_config(s.to_config()) == s
+    assert "shaping" not in ResidualSpec().to_config()
+    venv = make_sb3_vec_env(ENV, n_envs=1, seed=5)
+    with pytest.raises(ValueError, match="gamma must be in"):
+        ResidualVecEnv(venv, s, gamma=0.0)
+    venv.close()

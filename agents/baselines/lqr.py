@@ -119,7 +119,7 @@ from agents.baselines.planning import PlannedReference, plan_reference
 from agents.baselines.shapers import SHAPERS, shape_profiles
 from agents.baselines.trapezoid import integrate_profile, stack_profiles, trapezoid_profiles
 from agents.policy import EpisodeContext
-from crane_env.modal import ModalResult, modal_analysis
+from crane_env.modal import ModalEnergy, ModalResult, modal_analysis
 from crane_env.model import CraneModel
 
 #: Observation indices (crane_env.envs.core.OBS_FIELDS) the LQR uses.
@@ -779,6 +779,44 @@ class LQRPolicy:
         out[7 : 7 + 2 * m] = est.ravel()
         out[7 + 2 * MAX_MODAL : 7 + 2 * MAX_MODAL + 2 * m] = dev.ravel()
         return out
+
+    def unplanned_sway(self, x: np.ndarray, energy: ModalEnergy) -> float:
+        """Payload sway [m] of the crane state ``x`` that the planned reference does not have.
+
+        For reward shaping in simulation (:mod:`agents.residual`, ``shaping``): ``x``
+        is the simulated crane's true state at the observation of the last
+        :meth:`act`, ``energy`` its modal basis (the episode's
+        :class:`crane_env.modal.ModalEnergy`). The deviation of its unactuated
+        coordinates and rates from the nominal design model's along the plan at the
+        same instant (:attr:`plan` ``.states``) is measured in the two pendulum modes
+        the plan controls (the lowest one in each direction) as the env measures sway
+        (:meth:`crane_env.modal.ModalEnergy.mode_sways`: the payload swing each mode's
+        energy stands for, root sum of squares), about the position of rest at the
+        crane's trolley position and rope length. (The faster modes are left out
+        while the plan runs: the plan's undamped design model keeps swinging in them
+        where the damped crane does not.) Once the reference has ended the plan is the
+        target at rest, and this is the env's own sway of ``x``, all modes (the
+        plan's pendulum modes end at rest; what its uncontrolled double-pendulum mode
+        still swings is not part of the plan). An initial rope angle ``theta`` counts
+        as about ``theta (l + l_dp)``; on the design model without one this is the
+        (small) difference the feedback makes. 0 without a plan (the linear
+        reference, sway damping).
+        """
+        if self._last is None:
+            raise RuntimeError("LQRPolicy.unplanned_sway() needs a preceding act() in this episode")
+        if self.plan is None or not self.plan.ok:
+            return 0.0
+        x = np.asarray(x, dtype=np.float64)
+        k = self._k - 1  # the control instant of the last act()
+        if k >= len(self.plan.states) - 1:  # the plan is over: its target at rest
+            return float(energy.sway(x))
+        ref = self.plan.states[k]
+        qm, qdm = energy.model.qm_index, energy.model.qdm_index
+        dev = x.copy()
+        dev[qm] = energy.rest(float(x[11]), float(x[12])) + x[qm] - ref[qm]
+        dev[qdm] = x[qdm] - ref[qdm]
+        s = energy.mode_sways(dev)[energy.lowest_pendulum_modes(float(x[11]), float(x[12]))]
+        return float(np.sqrt(np.sum(s**2)))
 
     def applied(self, action: np.ndarray) -> None:
         """Redo the observer's time update with the action actually applied.
