@@ -387,6 +387,42 @@ def test_lqr_state_features_report_its_tracking_and_modal_state():
     np.testing.assert_allclose(p.state_features(), f, rtol=1e-14, atol=1e-300)
 
 
+def test_lqr_observer_init_reads_the_initial_sway():
+    """The crane starts at rest with a rope angle theta (upper and sling rope together):
+    with ``observer_init`` the filter's first estimate carries exactly the measured rope
+    angles in the two pendulum modes (rates zero), so it sees the initial sway at once;
+    the steady-state filter alone, tuned slow, sees a small part of it (measured 0.7 %)."""
+    from agents.baselines.lqr import OBS_PHI
+
+    seen = {}
+    for init in (False, True):
+        env = gym.make("crane_env/CraneTransport-v0", randomization={"initial_sway": 0.01})
+        obs, info = env.reset(seed=3)
+        p = LQRPolicy(observer_init=init)
+        p.reset(context_from_env(env))
+        p.act(obs, info)
+        eta, _, _ = p._post
+        d = p.scheduled(obs[2], obs[5])
+        y = np.array([obs[OBS_PHI[0]] - d["phi0"][0], obs[10], obs[OBS_PHI[1]] - d["phi0"][1],
+                      obs[11]])  # fmt: skip
+        assert np.hypot(y[0], y[2]) == pytest.approx(0.01, rel=0.02)  # the drawn sway [rad]
+        seen[init] = d["C"] @ eta
+        if init:
+            assert not eta[4:].any()  # the observer modes start at rest
+            np.testing.assert_allclose(seen[init], y, atol=1e-12)
+        env.close()
+    assert np.hypot(seen[False][0], seen[False][2]) < 0.05 * 0.01
+    # default: on in transport, off in sway damping (sling and jib start moving there)
+    for task, on in (("Transport", True), ("SwayDamping", False)):
+        env_id = f"crane_env/Crane{task}-v0"
+        env = gym.make(env_id)
+        env.reset(seed=0)
+        p = LQRPolicy()
+        p.reset(context_from_env(env))
+        assert p._init_filter is on, env_id
+        env.close()
+
+
 def _check_modal_features(p: LQRPolicy, f: np.ndarray) -> None:
     """The modal entries of ``f = p.state_features()`` against the filter itself: per rope
     angle (phi_x, phi_y) and rate, the entries of the coordinates in that direction add

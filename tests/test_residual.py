@@ -94,8 +94,10 @@ def test_base_state_observation_is_the_lqr_state_and_keeps_the_closed_loop():
 
 def _push_trolley(acts_on: str, n_push: int, n: int, seed: int = 6):
     """Trolley positions [m] under the LQR with a full trolley residual for the first
-    ``n_push`` steps, and the controller (its reference shift)."""
-    env = gym.make(ENV)
+    ``n_push`` steps, and the controller (its reference shift). No initial sway: the
+    LQR's answer to one (its filter starts from the first measurement) would take the
+    trolley drive to its limit at the start, and the push would not all be applied."""
+    env = gym.make(ENV, randomization={"initial_sway": 0.0})
     obs, info = env.reset(seed=seed)
     ctl = ResidualController(ResidualSpec(scale=0.25, acts_on=acts_on))
     ctl.reset(context_from_env(env))

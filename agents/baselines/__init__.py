@@ -6,8 +6,9 @@
 * :class:`LQRPolicy`: gain-scheduled LQR on the shared linearisation, tracking a
   ZVD-shaped trapezoid reference and the swing it causes (two-degree-of-freedom),
   re-planned on the nonlinear design model so that it ends without swing
-  (:mod:`agents.baselines.planning`; ``"LQR-linear"``: the linear design's
-  reference, as the LQR was before).
+  (:mod:`agents.baselines.planning`), its filter started from the first
+  measurement in transport (``observer_init``); ``"LQR-linear"``: the linear
+  design's reference and a filter started at rest, as the LQR was before.
 
 :func:`baseline_policies` returns one of each (the evaluation's default set);
 :func:`make_baseline` builds one by name (``"trapezoid"``, ``"ZV-rigid"``, ...,
@@ -41,7 +42,7 @@ def make_baseline(name: str):
     if name == "LQR":
         return LQRPolicy()
     if name == "LQR-linear":
-        return LQRPolicy(nonlinear_reference=False, name="LQR-linear")
+        return LQRPolicy(nonlinear_reference=False, observer_init=False, name="LQR-linear")
     shaper, _, source = name.partition("-")
     if shaper in SHAPERS and source in FREQUENCY_SOURCES:
         return ShaperPolicy(shaper, source)

@@ -22,7 +22,11 @@ a steady-state Kalman filter (known input: the applied drive accelerations)
 from the measured rope angles and rates, ``phi - phi_0 = sum_k phi_hat_k
 eta_k`` (``phi_0``: rope angle at rest). Its deliberately slow tuning (angle
 and rate "noise" 0.1 rad, 0.1 rad/s against 0.01 rad/s^2 process noise)
-keeps the fast content of the rope angles out of the loop.
+keeps the fast content of the rope angles out of the loop. It is so slow
+that, started at rest, it sees 0.7 % of an initial rope angle at the first
+step; in transport it therefore starts from the first measurement, read as
+the two pendulum modes (``observer_init``, :class:`LQRPolicy`: 3.6 mm less
+residual sway on the validation seeds of the training range).
 
 The filter also carries, as *estimated but not fed back* modes (gain zero),
 the next modes the rope angles see (``observer_modes``): the tower torsion
@@ -377,6 +381,19 @@ class LQRPolicy:
         (:meth:`observed_reference`; with ``modal_reference`` False the plan is
         used with a zero pendulum reference); False: the linear design's reference
         and modal response (:meth:`modal_response`).
+    observer_init
+        Start the filter from the first measurement, read as the two pendulum modes
+        alone (least squares; observer modes at rest), instead of from rest: the
+        slow steady-state filter sees 0.7 % of an initial rope angle at the first
+        step (``tests/test_baselines.py``), and the feedback then never removes
+        most of it. Right for a crane that starts with its drives at rest and its
+        ropes swinging together (the transport task); not where the sling or the
+        jib also start moving on their own (sway damping), whose rope angles it
+        would misread as pendulum sway. None (default): on for transport, off for
+        sway damping. Measured on the validation seeds (30 per range, 2026-12-13):
+        residual sway 11.5 -> 7.8 mm (-3.6 +- 0.7 mm) on the transport training
+        range, 11.6 -> 11.4 mm (-0.3 +- 1.0) held out, time unchanged; on sway
+        damping (20 per range) +1.2 +- 2.3 / +4.5 +- 2.4 mm.
     name
         Policy name.
 
@@ -416,6 +433,7 @@ class LQRPolicy:
         reference_shaper: str | None = "ZVD",
         modal_reference: bool = True,
         nonlinear_reference: bool = True,
+        observer_init: bool | None = None,
         name: str = "LQR",
     ) -> None:
         if reference_shaper is not None and reference_shaper not in SHAPERS:
@@ -437,6 +455,8 @@ class LQRPolicy:
         self.angle_noise = float(angle_noise)
         self.rate_noise = float(rate_noise)
         self.observer_modes = bool(observer_modes)
+        self.observer_init = None if observer_init is None else bool(observer_init)
+        self._init_filter = False  # observer_init for the episode (reset)
         self._k = 0
         self._last: tuple | None = None  # what state_features() reports (set by act())
 
@@ -516,6 +536,8 @@ class LQRPolicy:
         """Design the reference and the gain schedule of the episode."""
         self._a_max = np.asarray(context.a_max, float)
         self._T = T = context.control_period
+        auto = context.task == "transport"
+        self._init_filter = auto if self.observer_init is None else self.observer_init
         model = context.model
         p = model.params
         s, t = np.asarray(context.start, float), np.asarray(context.target, float)
@@ -678,8 +700,14 @@ class LQRPolicy:
         d = self.scheduled(o[OBS_XTR], o[OBS_L])
         y = np.array([o[OBS_PHI[0]] - d["phi0"][0], o[OBS_PHID[0]],
                       o[OBS_PHI[1]] - d["phi0"][1], o[OBS_PHID[1]]])  # fmt: skip
-        with np.errstate(invalid="ignore", over="ignore"):  # a divergence is handled below
-            eta = self.eta + d["L"] @ (y - d["C"] @ self.eta)  # measurement update
+        if k == 0 and self._init_filter:
+            # the first measurement read as the two pendulum modes alone (the crane
+            # starts with its drives at rest: a rope angle there is an initial sway)
+            eta = np.zeros_like(self.eta)
+            eta[:4] = np.linalg.lstsq(d["C"][:, :4], y, rcond=None)[0]
+        else:
+            with np.errstate(invalid="ignore", over="ignore"):  # a divergence is handled below
+                eta = self.eta + d["L"] @ (y - d["C"] @ self.eta)  # measurement update
         if not (np.all(np.isfinite(eta)) and np.max(np.abs(d["C"] @ eta)) < OBSERVER_BOUND):
             # a diverged estimate (never seen in tests; see closed_loop) must not reach the
             # crane: restart the filter from the measurement, count it and warn once
