@@ -50,14 +50,20 @@ LQR's plan does not have, :meth:`agents.baselines.lqr.LQRPolicy.unplanned_sway`
 privileged information, in the reward only, never in the observation), gives a
 dense one. With ``shaping = {"potential": w}`` the reward gets the
 potential-based term ``gamma Phi(s') - Phi(s)``, ``Phi = -w s_u / 0.1 m``
-(``Phi = 0`` at the end of an episode; Ng, Harada and Russell, "Policy
+(Ng, Harada and Russell, "Policy
 invariance under reward transformations", ICML 1999): the discounted return
 changes only by ``-Phi(s_0)``, so the best policy stays the best. With
 ``{"penalty": w}`` the reward gets ``-w (s_u / 0.1 m) dt`` per control period
-``dt`` instead (none on an episode's last step), which does change the
-objective, towards removing unplanned sway early. Either is in
-``info["reward_terms"]["shaping"]``; the evaluation env of training and
-:mod:`agents.evaluate` get the env's reward unshaped.
+``dt`` instead (none on the last step of an episode that ends by arrival or
+failure), which does change the objective, towards removing unplanned sway
+early; once the reference has ended it charges all the sway left, also that of
+the modes the plan does not control. An episode cut by the step limit ends
+with ``Phi`` of its final state (the agent bootstraps the value there), one
+that ends by arrival or failure with ``Phi = 0``. The term is in
+``info["reward_terms"]["shaping"]`` and ``Phi(s')`` in
+``info["shaping_potential"]``; the evaluation env of training and
+:mod:`agents.evaluate` get the env's reward unshaped. Shaping needs the
+planned reference (base ``LQR``).
 
 A zero residual reproduces the base controller exactly (tested), so a
 residual agent starts at the baseline's performance and training can only be
@@ -173,6 +179,11 @@ class ResidualSpec:
                     f"{list(SHAPING_KINDS)} and a weight >= 0, got {self.shaping!r}"
                 )
             object.__setattr__(self, "shaping", (str(sh[0]), float(sh[1])))
+            if self.base != "LQR":
+                raise ValueError(
+                    f"residual.shaping needs the planned reference of base LQR (the sway "
+                    f"the plan does not have); base {self.base!r} has no plan"
+                )
 
     @property
     def n_extra(self) -> int:
@@ -347,16 +358,17 @@ def ResidualVecEnv(  # noqa: N802 - class factory (SB3 is optional)
                 self._phi[i] = self._potential(i)
             return np.stack(out)
 
-        def _potential(self, i: int) -> float:
+        def _potential(self, i: int, final: bool = False) -> float:
             if shaping is None:
                 return 0.0
-            ep = self.venv.inner.episodes[i]  # true state of the observation just made
+            inner = self.venv.inner  # true state of the observation just made
+            ep = inner.final_episodes[i] if final else inner.episodes[i]
             return -shaping[1] * self.controllers[i].unplanned_sway(ep.x, ep.energy) / SHAPING_SWAY
 
-        def _shape(self, i: int, done: bool, phi_next: float) -> float:
+        def _shape(self, i: int, phi_next: float) -> float:
             """The shaping term of row ``i``'s step (module docstring)."""
             if shaping[0] == "potential":
-                return gamma * (0.0 if done else phi_next) - self._phi[i]
+                return gamma * phi_next - self._phi[i]
             return phi_next * self._dt
 
         def step_async(self, actions) -> None:
@@ -377,15 +389,19 @@ def ResidualVecEnv(  # noqa: N802 - class factory (SB3 is optional)
                     infos[i]["terminal_observation"] = c.observe(
                         infos[i]["terminal_observation"], infos[i]
                     )
+                    # Phi = 0 where the episode ended (arrival, failure); after a
+                    # truncation the agent bootstraps V(s_T): Phi(s_T) of the final state
+                    truncated = bool(infos[i].get("TimeLimit.truncated", False))
+                    phi_end = self._potential(i, final=True) if truncated else 0.0
                     c.reset(self._context(i))
                     out.append(c.observe(obs[i], self.venv.reset_infos[i]))
                 else:
                     out.append(c.observe(obs[i], infos[i]))
                 if shaping is not None:
-                    # the terminal state is gone (same-step autoreset): Phi = 0 there
-                    phi_next = 0.0 if done[i] else self._potential(i)
-                    f = self._shape(i, bool(done[i]), phi_next)
+                    phi_next = phi_end if done[i] else self._potential(i)
+                    f = self._shape(i, phi_next)
                     rew[i] += f
+                    infos[i]["shaping_potential"] = phi_next  # Phi(s') of this step
                     terms = infos[i].get("reward_terms")
                     if isinstance(terms, dict):
                         terms["shaping"] = f

@@ -384,41 +384,69 @@ def test_unplanned_sway_known_answers(theta):
         make_baseline("LQR").unplanned_sway(ep.x, ep.energy)
 
 
-def _shaped_run(kind: str, gamma: float | None, n: int, seed: int = 5, steps: int = 40):
+def _shaped_run(kind: str, gamma: float | None, n: int, seed: int = 5, steps: int | None = 40):
     spec = ResidualSpec(scale=0.25, shaping={kind: 20.0})
     venv = ResidualVecEnv(
         make_sb3_vec_env(ENV, n_envs=1, seed=seed, max_episode_steps=steps), spec, gamma=gamma
     )
     venv.reset()
-    phi0 = float(venv._phi[0])
+    phi = [float(venv._phi[0])]  # Phi of each episode's first state
     rows = []
     for _ in range(n):
         venv.step_async(np.zeros((1, 3)))
         _, rew, done, infos = venv.step_wait()
-        rows.append((float(rew[0]), infos[0]["reward_terms"].get("shaping"), bool(done[0]),
-                     infos[0]["applied_action"]))  # fmt: skip
+        i = infos[0]
+        rows.append((float(rew[0]), i["reward_terms"].get("shaping"), bool(done[0]),
+                     i["applied_action"], i.get("shaping_potential"),
+                     bool(i.get("TimeLimit.truncated", False))))  # fmt: skip
+        if done[0]:
+            phi.append(float(venv._phi[0]))
+            if len(phi) > 2:
+                break
     venv.close()
-    return phi0, rows
+    return phi, rows
 
 
 def test_potential_shaping_telescopes_and_leaves_the_closed_loop():
-    """gamma = 1: the shaping terms of an episode sum to -Phi(s_0) exactly (Phi = 0 at its
-    end), so the return changes by a constant per episode; the rewards are the unshaped
-    ones plus the terms; the actions are those of the unshaped run."""
-    phi0, shaped = _shaped_run("potential", 1.0, 40)
-    _, plain = _shaped_run("potential", None, 40)
-    assert phi0 < -1.0  # the training range's initial sway (seed 5) is there to remove
-    assert [r[2] for r in shaped] == [False] * 39 + [True]
+    """An episode that ends by arrival: with gamma = 1 its shaping terms sum to -Phi(s_0)
+    exactly (Phi = 0 at its end), so the return changes by a constant per episode; the
+    rewards are the unshaped ones plus the terms; the actions those of the unshaped run."""
+    phi, shaped = _shaped_run("potential", 1.0, 1000, steps=None)
+    _, plain = _shaped_run("potential", None, len(shaped), steps=None)
+    ends = [k for k, r in enumerate(shaped) if r[2]]
+    assert ends and not shaped[ends[0]][5]  # arrived, not cut by a step limit
+    assert phi[0] < -1.0  # the training range's initial sway (seed 5) is there to remove
     assert all(p[1] is None for p in plain)  # no gamma (evaluation env): no shaping
-    terms = np.array([r[1] for r in shaped])
-    assert terms.sum() == pytest.approx(-phi0, rel=1e-9)
-    expected = [p[0] + t for p, t in zip(plain, terms, strict=True)]
+    first = np.array([r[1] for r in shaped[: ends[0] + 1]])
+    assert shaped[ends[0]][4] == 0.0
+    assert first.sum() == pytest.approx(-phi[0], rel=1e-9)
+    expected = [p[0] + r[1] for p, r in zip(plain, shaped, strict=True)]
     np.testing.assert_allclose([r[0] for r in shaped], expected, rtol=1e-6, atol=1e-5)  # float32
     np.testing.assert_array_equal(np.array([r[3] for r in shaped]), [p[3] for p in plain])
 
 
+def test_potential_shaping_across_truncations():
+    """gamma = 0.9 over two episodes cut by the step limit: every term is gamma Phi(s') -
+    Phi(s), Phi(s') of the final state where the episode is cut (the agent bootstraps the
+    value there; nonzero: sway is left), and the next episode starts from its own Phi."""
+    g = 0.9
+    phi, rows = _shaped_run("potential", g, 80, steps=40)
+    assert [k for k, r in enumerate(rows) if r[2]] == [39, 79] and all(r[5] for r in rows if r[2])
+    prev, ep = phi[0], 0
+    for k, (_, f, done, _, pot, _) in enumerate(rows):
+        assert f == pytest.approx(g * pot - prev, rel=1e-12, abs=1e-12), k
+        if done:
+            assert pot < 0.0
+            ep += 1
+            prev = phi[ep]
+        else:
+            prev = pot
+    assert phi[1] != phi[0]
+
+
 def test_penalty_shaping_is_the_unplanned_sway_per_step():
-    """The penalty is -w s_u / 0.1 m dt after every step but an episode's last."""
+    """The penalty is -w s_u / 0.1 m dt after every step (on a truncated episode's last one
+    of its final state)."""
     spec = ResidualSpec(scale=0.25, shaping={"penalty": 20.0})
     venv = ResidualVecEnv(make_sb3_vec_env(ENV, n_envs=1, seed=5, max_episode_steps=30), spec,
                           gamma=0.99)  # fmt: skip
@@ -429,7 +457,8 @@ def test_penalty_shaping_is_the_unplanned_sway_per_step():
         _, _, done, infos = venv.step_wait()
         f = infos[0]["reward_terms"]["shaping"]
         if done[0]:
-            assert f == 0.0 and k == 29
+            assert k == 29 and infos[0]["TimeLimit.truncated"]
+            assert f == pytest.approx(infos[0]["shaping_potential"] * ep_dt, rel=1e-12) and f < 0
             break
         ep = venv.venv.inner.episodes[0]
         s_u = venv.controllers[0].unplanned_sway(ep.x, ep.energy)
@@ -445,6 +474,13 @@ def test_penalty_shaping_is_the_unplanned_sway_per_step():
 def test_residual_shaping_errors(shaping):
     with pytest.raises(ValueError, match="residual.shaping must be"):
         ResidualSpec.from_config({"base": "LQR", "scale": 0.5, "shaping": shaping})
+
+
+def test_residual_shaping_needs_the_planned_lqr():
+    with pytest.raises(ValueError, match="needs the planned reference"):
+        ResidualSpec.from_config(
+            {"base": "LQR-linear", "scale": 0.5, "shaping": {"potential": 20.0}}
+        )
 
 
 def test_residual_spec_round_trip_with_shaping():

@@ -382,8 +382,9 @@ class LQRPolicy:
         used with a zero pendulum reference); False: the linear design's reference
         and modal response (:meth:`modal_response`).
     observer_init
-        Start the filter from the first measurement, read as the two pendulum modes
-        alone (least squares; observer modes at rest), instead of from rest: the
+        Start the filter from the first measured rope angles, read as the two
+        pendulum modes displaced at rest (least squares; their rates and the
+        observer modes at zero), instead of from rest: the
         slow steady-state filter sees 0.7 % of an initial rope angle at the first
         step (``tests/test_baselines.py``), and the feedback then never removes
         most of it. Right for a crane that starts with its drives at rest and its
@@ -701,10 +702,12 @@ class LQRPolicy:
         y = np.array([o[OBS_PHI[0]] - d["phi0"][0], o[OBS_PHID[0]],
                       o[OBS_PHI[1]] - d["phi0"][1], o[OBS_PHID[1]]])  # fmt: skip
         if k == 0 and self._init_filter:
-            # the first measurement read as the two pendulum modes alone (the crane
-            # starts with its drives at rest: a rope angle there is an initial sway)
+            # the first measured rope angles read as the two pendulum modes displaced
+            # at rest (the crane starts with its drives at rest; a single rate sample
+            # would mostly be sensor noise, so the rates start at zero)
             eta = np.zeros_like(self.eta)
-            eta[:4] = np.linalg.lstsq(d["C"][:, :4], y, rcond=None)[0]
+            pos = np.linalg.lstsq(d["C"][0::2, 0:4:2], y[0::2], rcond=None)[0]
+            eta[0:4:2] = pos
         else:
             with np.errstate(invalid="ignore", over="ignore"):  # a divergence is handled below
                 eta = self.eta + d["L"] @ (y - d["C"] @ self.eta)  # measurement update

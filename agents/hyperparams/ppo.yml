@@ -25,7 +25,9 @@ crane_env/CraneTransport-v0:
   # clip(a_LQR + 0.25 a_RL); a zero residual is the LQR itself. Scale 0.25 since
   # 2026-12-13: on the LQR with the shaped reference, 0.5 drifted 4 s slower by the
   # end of training (docs/evaluation/validation/README.md). (`fade: [0.3, 0.6]`
-  # hands the last 0.3 m to the LQR alone; tried, not better on validation seeds)
+  # hands the last 0.3 m to the LQR alone; tried, not better on validation seeds;
+  # `shaping: {potential: 20}` with learning_rate 1e-4, n_steps 1024, batch_size 512,
+  # n_epochs 5, target_kl 0.015: far less drift from the LQR, no gain; validation README)
   residual: {base: LQR, scale: 0.25}
   policy_kwargs:
     net_arch: [128, 128]

@@ -39,7 +39,9 @@ class CraneVectorEnv(VectorEnv):
     autoreset_mode
         ``AutoresetMode.NEXT_STEP`` (Gymnasium's default) or ``SAME_STEP`` (the
         final observation and info go to ``infos["final_obs"]`` (object array) and
-        ``infos["final_info"]``; ``infos`` then holds the reset info of those rows).
+        ``infos["final_info"]``; ``infos`` then holds the reset info of those rows;
+        the finished episodes, their final state included, are in
+        :attr:`final_episodes` until the next step).
     **kwargs
         As for the single envs (``crane``, ``randomization``, ``control_period``, ...).
     """
@@ -76,6 +78,8 @@ class CraneVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self._rngs = [seeding.np_random()[0] for _ in range(num_envs)]
         self.episodes: list = [None] * num_envs
+        #: row -> the episode that ended at the last step (same-step autoreset)
+        self.final_episodes: dict = {}
         self._batch: BatchModel | None = None
         self.X = np.zeros((num_envs, 26))  # resized to the model's state at the first episode
         self._pts = np.zeros((num_envs, 3, 6))
@@ -148,6 +152,7 @@ class CraneVectorEnv(VectorEnv):
         if not np.all(np.isfinite(actions)):
             raise ValueError("actions must be finite")
         n = self.num_envs
+        self.final_episodes = {}
         rewards = np.zeros(n)
         terms = np.zeros(n, dtype=bool)
         truncs = np.zeros(n, dtype=bool)
@@ -204,6 +209,7 @@ class CraneVectorEnv(VectorEnv):
             final_info = _stack_infos([row_info[i] if self._done[i] else {} for i in range(n)])
             for i in done:
                 final_obs[i] = obs[i].copy()
+                self.final_episodes[int(i)] = self.episodes[i]
                 self._new_episode(i, None)
             self._kernel_observe()
             for i in done:
