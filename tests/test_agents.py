@@ -113,7 +113,8 @@ def test_evaluations_see_the_same_episodes(tmp_path):
     import numpy as np
 
     args = ["-n", "1536", "-f", str(tmp_path), "--env-kwargs", "max_episode_steps:30",
-            "--set", "learning_rate:0.0", "normalize:false", "--n-envs", "2", "--no-progress",
+            "--set", "learning_rate:0.0", "normalize:false", "n_steps:256", "--n-envs", "2",
+            "--no-progress",
             "--no-final-eval", "--eval-freq", "512", "--eval-episodes", "2"]  # fmt: skip
     out = _train(args)
     assert out.returncode == 0, out.stderr

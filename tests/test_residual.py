@@ -299,7 +299,8 @@ def test_shipped_transport_agent_is_a_residual_on_the_lqr():
     pol = SB3Policy(PRETRAINED / "CraneTransport-v0")
     hp = yaml.safe_load((PRETRAINED.parent / "hyperparams" / "ppo.yml").read_text())
     spec = ResidualSpec.from_config(hp[ENV]["residual"])
-    assert pol.residual is not None and pol.residual.spec == spec == ResidualSpec("LQR", 0.25)
+    expected = ResidualSpec("LQR", 0.25, shaping=("potential", 20.0))
+    assert pol.residual is not None and pol.residual.spec == spec == expected
     env = gym.make(ENV, **pol.env_kwargs)
     n_obs = env.observation_space.shape[0] + 3
     assert pol.obs_rms.mean.shape == (n_obs,)

@@ -25,10 +25,18 @@ crane_env/CraneTransport-v0:
   # clip(a_LQR + 0.25 a_RL); a zero residual is the LQR itself. Scale 0.25 since
   # 2026-12-13: on the LQR with the shaped reference, 0.5 drifted 4 s slower by the
   # end of training (docs/evaluation/validation/README.md). (`fade: [0.3, 0.6]`
-  # hands the last 0.3 m to the LQR alone; tried, not better on validation seeds;
-  # `shaping: {potential: 20}` with learning_rate 1e-4, n_steps 1024, batch_size 512,
-  # n_epochs 5, target_kl 0.015: far less drift from the LQR, no gain; validation README)
-  residual: {base: LQR, scale: 0.25}
+  # hands the last 0.3 m to the LQR alone; tried, not better on validation seeds.)
+  # Since the fifth session of 2026-12-13 (the shipped agent's settings): reward
+  # shaping on the sway the LQR's plan does not have (potential-based: leaves the best
+  # policy unchanged) and a conservative PPO, which drifted far less from the LQR
+  # than the default settings (validation README, fifth section).
+  residual: {base: LQR, scale: 0.25, shaping: {potential: 20.0}}
+  learning_rate: 1.0e-4
+  n_steps: 1024            # per env and rollout: 8 x 1024 = 8192 transitions (~25 episodes)
+  batch_size: 512
+  n_epochs: 5
+  target_kl: 0.015         # stop an update's epochs early past this KL to the old policy
+  eval_episodes: 16        # the same held-out episodes at every evaluation
   policy_kwargs:
     net_arch: [128, 128]
     log_std_init: -2.0     # exploration std 0.14 x scale 0.25 = 3.4 % of full-scale action

@@ -1,22 +1,24 @@
-n_timesteps: 800000
+n_timesteps: 400000
 n_envs: 8
 normalize: true
 env_kwargs:
   reward_weights:
     arrival_sway: 20.0
 eval_freq: 40000
-eval_episodes: 8
+eval_episodes: 16
 save_freq: 40000
 residual:
   base: LQR
   scale: 0.25
+  shaping:
+    potential: 20.0
 policy: MlpPolicy
-n_steps: 256
-batch_size: 256
-n_epochs: 10
+n_steps: 1024
+batch_size: 512
+n_epochs: 5
 gamma: 0.99
 gae_lambda: 0.95
-learning_rate: 0.0003
+learning_rate: 0.0001
 clip_range: 0.2
 ent_coef: 0.0
 policy_kwargs:
@@ -24,3 +26,4 @@ policy_kwargs:
   - 128
   - 128
   log_std_init: -2.0
+target_kl: 0.015
