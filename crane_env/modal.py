@@ -1156,12 +1156,7 @@ class ModalEnergy:
         :attr:`directions`): ``s_k = sqrt(SW_k E_k)``, SW interpolated as in
         :meth:`groups`, whose sway is their root sum of squares."""
         E = np.maximum(self.mode_energies(x), 0.0)
-        i, s = _cell(self.xs, float(x[11]))
-        j, t = _cell(self.ls, float(x[12]))
-        S = self.SW
-        c = (1 - s) * (1 - t) * S[i, j] + s * (1 - t) * S[i + 1, j]
-        c = c + (1 - s) * t * S[i, j + 1] + s * t * S[i + 1, j + 1]
-        return np.sqrt(c * E)
+        return np.sqrt(self._bilinear(self.SW, float(x[11]), float(x[12])) * E)
 
     def lowest_pendulum_modes(self, x_tr: float, l: float) -> list[int]:
         """Indices (order of :attr:`directions`) of the lowest pendulum mode in each
@@ -1178,14 +1173,18 @@ class ModalEnergy:
 
     def rest(self, x_tr: float, l: float) -> np.ndarray:
         """Interpolated position of rest q_0 (n_m) at (x_tr, l)."""
+        return self._bilinear(self.Q0, x_tr, l)
+
+    def _bilinear(self, A: np.ndarray, x_tr: float, l: float) -> np.ndarray:
+        """Grid array ``A`` (n_trolley, n_rope, ...) interpolated bilinearly at (x_tr, l)
+        [m], clamped to the grid (as the compiled kernels)."""
         i, s = _cell(self.xs, x_tr)
         j, t = _cell(self.ls, l)
-        Q = self.Q0
         return (
-            (1 - s) * (1 - t) * Q[i, j]
-            + s * (1 - t) * Q[i + 1, j]
-            + (1 - s) * t * Q[i, j + 1]
-            + s * t * Q[i + 1, j + 1]
+            (1 - s) * (1 - t) * A[i, j]
+            + s * (1 - t) * A[i + 1, j]
+            + (1 - s) * t * A[i, j + 1]
+            + s * t * A[i + 1, j + 1]
         )
 
     def exact_mode_energies(self, x: np.ndarray) -> tuple[np.ndarray, ModalResult]:
