@@ -893,7 +893,7 @@ def _cell(nodes: np.ndarray, v: float) -> tuple[int, float]:
     return i, t
 
 
-def _sway_jacobian(model: CraneModel, x0: np.ndarray, h: float = 1e-6) -> np.ndarray:
+def sway_jacobian(model: CraneModel, x0: np.ndarray, h: float = 1e-6) -> np.ndarray:
     """(2, n_m) derivative of the payload's horizontal position relative to the trolley.
 
     Central differences of the compiled points kernel in the modal
@@ -1080,7 +1080,7 @@ class ModalEnergy:
             # payload sway per mode energy: mode k at energy E swings the payload
             # (relative to the trolley, horizontally) by |J_s phi_k| sqrt(2 E) / w_k [m];
             # every mode counts by what it swings (continuous where mode kinds veer)
-            d = _sway_jacobian(model, r.x0) @ phi  # (2, n) [m per unit modal coordinate]
+            d = sway_jacobian(model, r.x0) @ phi  # (2, n) [m per unit modal coordinate]
             SW[i, j] = 2.0 * (d**2).sum(axis=0) / W2[i, j]
             PP[i, j][:, model.frozen] = 0.0
             ref_phi, ref_M = phi, r.linear.M
@@ -1223,7 +1223,7 @@ class ModalEnergy:
             exact = np.full(r.n_modes, amplitude)
             approx = self.mode_energies(x)
             pend, struct, sway = self.groups(x)
-            swing = np.linalg.norm(_sway_jacobian(self.model, r.x0) @ r.shapes, axis=0) * amp
+            swing = np.linalg.norm(sway_jacobian(self.model, r.x0) @ r.shapes, axis=0) * amp
             ex_sway = float(np.sqrt((swing**2).sum()))
             err_sway = max(err_sway, abs(sway - ex_sway) / ex_sway)
             ex_p = amplitude * sum(k in PENDULUM_KINDS for k in r.kinds)
@@ -1281,5 +1281,5 @@ __all__ = [
     "sweep", "track_modes", "mac", "generalized_eigh", "modal_damping_matrix", "state_space",
     "normalized_frequency", "pendulum_length", "check_operating_point", "rest_state",
     "parse_range", "bench_sweep", "INTERPOLATION_TOLERANCE", "reference_frequencies",
-    "active_dofs", "KINDS", "DOF_GROUPS", "RADIAL_DOFS", "SLEWING_DOFS",
+    "active_dofs", "KINDS", "DOF_GROUPS", "RADIAL_DOFS", "SLEWING_DOFS", "sway_jacobian",
 ]  # fmt: skip

@@ -220,10 +220,15 @@ def test_zvd_and_ei_robust_to_frequency_error(scale):
 def test_lqr_design_is_stable():
     env = _env({**ISSUE_POINT, "trolley_target": 10.0, "rope_target": 8.0})
     env.reset(seed=0)
-    p = LQRPolicy()
-    p.reset(context_from_env(env))
-    assert p.spectral_radius.shape == (3, 5)
-    assert np.all(p.spectral_radius < 0.995)  # design model, discrete: |z| < 1 with margin
+    for w in (0.0, 1.0):
+        p = LQRPolicy(observer_weight=w)
+        p.reset(context_from_env(env))
+        assert p.spectral_radius.shape == (3, 5)
+        if w == 0.0:  # drives and pendulum modes, discrete: |z| < 1 with margin
+            assert np.all(p.spectral_radius < 0.995)
+        else:  # the observer modes too (near 7 rad/s here, undamped in the design
+            # model): lightly damped, measured 0.9-2.8e-3 1/s, but damped
+            assert np.all(np.log(p.spectral_radius) / 0.1 < -5e-4)
     d = p.design(context_from_env(env).model, 20.0, 10.0, 0.1)
     assert np.max(np.abs(np.linalg.eigvals(d["Ao"] - d["Ao"] @ d["L"] @ d["C"]))) < 1.0
 
@@ -533,6 +538,42 @@ def test_lqr_arrives_where_the_pendulum_only_observer_timed_out():
     info = _lqr_episode(gym.make("crane_env/CraneTransport-v0"), 5019)
     assert info["success"], info.get("termination_reason")
     assert info["time_s"] < 100.0
+
+
+def test_lqr_observer_weight_damps_the_double_pendulum():
+    """Training-range episode seed 3000: the paper's double pendulum (hook and payload)
+    has no damping, so with the observer modes only estimated (observer_weight 0) its
+    closed-loop pair near 3 rad/s on the full linearisation of the randomised plant
+    stays on the unit circle (|growth| < 1e-3 1/s, numerics). Weighted (the default),
+    the LQR damps it faster than 1 % structural damping would at that frequency
+    (0.01 x 3 rad/s = 0.03 1/s; measured 0.036-0.042 1/s), at the start and the target;
+    and no closed-loop mode grows."""
+    from agents.baselines.lqr import closed_loop_eigenvalues
+
+    env = gym.make("crane_env/CraneTransport-v0")
+    env.reset(seed=3000)
+    ctx, ep = context_from_env(env), env.unwrapped.episode
+    T = ctx.control_period
+    for w in (0.0, 1.0):
+        p = LQRPolicy(observer_weight=w)
+        p.reset(ctx)
+        for x, l in ((ctx.start[1], ctx.start[2]), (ctx.target[1], ctx.target[2])):
+            ev = closed_loop_eigenvalues(p.scheduled(x, l), ep.model, x, l, T, ep.model.D)
+            growth, omega = np.log(np.abs(ev)) / T, np.abs(np.angle(ev)) / T
+            pair = growth[(omega > 2.5) & (omega < 3.5)]
+            assert pair.size >= 2
+            if w == 0.0:
+                assert abs(pair.max()) < 1e-3, (x, l, pair.max())
+            else:
+                assert pair.max() < -0.03, (x, l, pair.max())
+                assert growth.max() < 1e-3, (x, l, growth.max())
+
+
+def test_lqr_observer_weight_is_checked():
+    with pytest.raises(ValueError, match="observer_weight"):
+        LQRPolicy(observer_weight=-1.0)
+    with pytest.raises(ValueError, match="observer_weight"):
+        LQRPolicy(observer_weight=float("nan"))
 
 
 @pytest.mark.parametrize("seed", [6013, 6029])

@@ -332,7 +332,7 @@ def test_sway_amplitude_uses_current_rope_length():
         assert s == ep.energy.groups(ep.x)[2]
         r = modal.modal_analysis(model, float(ep.x[11]), length, check=False)
         eta = r.shapes.T @ r.linear.M @ (ep.x[:10] - r.x0[:10])
-        swing = np.linalg.norm(modal._sway_jacobian(model, r.x0) @ r.shapes, axis=0)
+        swing = np.linalg.norm(modal.sway_jacobian(model, r.x0) @ r.shapes, axis=0)
         assert s == pytest.approx(np.linalg.norm(swing * eta), rel=0.02)
         assert s == pytest.approx(0.01 * (length + ep.op.sling_length), rel=0.1)
 

@@ -420,7 +420,7 @@ def test_sway_of_a_free_swing_is_its_amplitude(energy, model):
         k = res.kinds.index(kind)
         x = res.x0.copy()
         x[:10] += res.shapes[:, k] * 0.01 / np.linalg.norm(
-            modal._sway_jacobian(model, res.x0) @ res.shapes[:, k]
+            modal.sway_jacobian(model, res.x0) @ res.shapes[:, k]
         )  # a 1 cm payload swing
         s0 = energy.sway(x)
         pend, _ = energy.energies(x)

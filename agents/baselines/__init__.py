@@ -42,7 +42,9 @@ def make_baseline(name: str):
     if name == "LQR":
         return LQRPolicy()
     if name == "LQR-linear":
-        return LQRPolicy(nonlinear_reference=False, observer_init=False, name="LQR-linear")
+        return LQRPolicy(
+            nonlinear_reference=False, observer_init=False, observer_weight=0.0, name="LQR-linear"
+        )
     shaper, _, source = name.partition("-")
     if shaper in SHAPERS and source in FREQUENCY_SOURCES:
         return ShaperPolicy(shaper, source)

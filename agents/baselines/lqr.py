@@ -28,10 +28,9 @@ step; in transport it therefore starts from the first measurement, read as
 the two pendulum modes (``observer_init``, :class:`LQRPolicy`: 3.6 mm less
 residual sway on the validation seeds of the training range).
 
-The filter also carries, as *estimated but not fed back* modes (gain zero),
-the next modes the rope angles see (``observer_modes``): the tower torsion
-and the double pendulum in slewing, the double pendulum radially, all near
-4 rad/s for the reference crane. Without them the filter reads their 4 rad/s
+The filter also carries the next modes the rope angles see
+(``observer_modes``): the tower torsion and the double pendulum in slewing,
+the double pendulum radially, all near 4 rad/s for the reference crane. Without them the filter reads their 4 rad/s
 content as pendulum motion and the loop pumps energy into them: on the full
 26-state linearisation (:func:`closed_loop`, true randomised stiffness, 1 %
 structural damping) the double-pendulum / torsion pair then grows at up to
@@ -42,6 +41,22 @@ growth is below 1e-3 1/s at every scheduling node and between nodes (0.0065
 1/s at one node where the randomised torsion stiffness moves the torsion
 mode across the double pendulum; the undamped double pendulum itself stays
 at |z| = 1, as in the open-loop model).
+
+The observer modes are also weighted (``observer_weight``, default 1): the
+payload swing relative to the trolley that each observer coordinate causes
+(:func:`crane_env.modal.sway_jacobian` times its mode shape [m per unit
+coordinate]) costs as much as the pendulum modes' swing, so the LQR damps
+them instead of leaving them to the 1 % structural damping. At the end of
+the planned reference most of the LQR's residual sway sat in them (held
+out 66 % of the squared sway, and nearly all without initial sway; fifth
+section of ``docs/evaluation/validation/README.md``). Weighted, on the
+validation seeds (30 per range): residual sway 7.8 -> 4.4 mm (-3.5 +- 0.8
+mm) on the training range and 11.4 -> 6.5 mm (-4.8 +- 1.2 mm) held out,
+transport time unchanged, worst 23 -> 10 mm and 41 -> 22 mm; in sway
+damping (20 per range) -2.4 +- 1.0 / -1.9 +- 0.7 mm. On the full
+linearisation of the randomised plant (:func:`closed_loop`) the loop stays
+stable: weight 1 moves the slowest closed-loop eigenvalue from |z| = 1 to a
+decay of 2e-4 to 0.04 1/s (8 training-range episodes).
 
 Control law
 -----------
@@ -101,7 +116,9 @@ without it.
 
 Weights (Bryson's rule, in metres at the payload): 1 m of tangential error
 (``x_tr e_gamma``), trolley or hoist error; 1 m/s of drive speed; 0.1 m of
-payload sway displacement ``(l + l_dp) phi``; full-scale action.
+payload sway displacement ``(l + l_dp) phi`` of the pendulum modes, and
+0.1 m / ``observer_weight`` of the observer modes' payload swing; full-scale
+action.
 
 Scheduling
 ----------
@@ -123,7 +140,7 @@ from agents.baselines.planning import PlannedReference, plan_reference
 from agents.baselines.shapers import SHAPERS, shape_profiles
 from agents.baselines.trapezoid import integrate_profile, stack_profiles, trapezoid_profiles
 from agents.policy import EpisodeContext
-from crane_env.modal import ModalEnergy, ModalResult, modal_analysis
+from crane_env.modal import ModalEnergy, ModalResult, modal_analysis, sway_jacobian
 from crane_env.model import CraneModel
 
 #: Observation indices (crane_env.envs.core.OBS_FIELDS) the LQR uses.
@@ -306,7 +323,25 @@ def closed_loop(
     design: dict, plant: CraneModel, x_tr: float, l: float, T: float,
     D: np.ndarray | None = None,
 ) -> tuple[float, float]:  # fmt: skip
-    """Largest closed-loop eigenvalue of an LQR design on the full linearisation.
+    """Largest closed-loop eigenvalue of an LQR design on the full linearisation
+    (:func:`closed_loop_eigenvalues`).
+
+    Returns
+    -------
+    rho, omega
+        Spectral radius of the discrete closed loop (state and observer) and the
+        frequency [rad/s] of that eigenvalue; ``log(rho) / T`` is its growth rate [1/s].
+    """
+    ev = closed_loop_eigenvalues(design, plant, x_tr, l, T, D)
+    i = int(np.argmax(np.abs(ev)))
+    return float(np.abs(ev[i])), float(abs(np.angle(ev[i])) / T)
+
+
+def closed_loop_eigenvalues(
+    design: dict, plant: CraneModel, x_tr: float, l: float, T: float,
+    D: np.ndarray | None = None,
+) -> np.ndarray:  # fmt: skip
+    """Eigenvalues of the discrete closed loop of an LQR design on the full linearisation.
 
     The plant is the full linearisation (39) of ``plant`` at (``x_tr``, ``l``)
     [m] (all mechanical DOFs and the three drives), with the damping matrix
@@ -317,9 +352,9 @@ def closed_loop(
 
     Returns
     -------
-    rho, omega
-        Spectral radius of the discrete closed loop (state and observer) and the
-        frequency [rad/s] of that eigenvalue; ``log(rho) / T`` is its growth rate [1/s].
+    numpy.ndarray
+        (2 (n_m + 3) + 2 m,) complex eigenvalues of state and observer: ``log|z| / T``
+        is a mode's growth rate [1/s], ``|angle z| / T`` its frequency [rad/s].
     """
     lin = modal_analysis(plant, float(x_tr), float(l), check=False).linear
     n = lin.M.shape[0]
@@ -347,9 +382,7 @@ def closed_loop(
     Ue = -Ke @ Pe
     Acl = np.block([[Phi + Gam @ Ux, Gam @ Ue],
                     [Ao @ Lk @ H + Bo @ Ux, Ao @ Pe + Bo @ Ue]])  # fmt: skip
-    ev = np.linalg.eigvals(Acl)
-    i = int(np.argmax(np.abs(ev)))
-    return float(np.abs(ev[i])), float(abs(np.angle(ev[i])) / T)
+    return np.linalg.eigvals(Acl)
 
 
 class LQRPolicy:
@@ -395,6 +428,10 @@ class LQRPolicy:
         residual sway 11.5 -> 7.8 mm (-3.6 +- 0.7 mm) on the transport training
         range, 11.6 -> 11.4 mm (-0.3 +- 1.0) held out, time unchanged; on sway
         damping (20 per range) +1.2 +- 2.3 / +4.5 +- 2.4 mm.
+    observer_weight
+        Cost of the observer modes' payload swing relative to the pendulum modes'
+        (module docstring); 0: estimated, not fed back (their gains zero), as
+        ``"LQR-linear"`` and the LQR's former design.
     name
         Policy name.
 
@@ -435,6 +472,7 @@ class LQRPolicy:
         modal_reference: bool = True,
         nonlinear_reference: bool = True,
         observer_init: bool | None = None,
+        observer_weight: float = 1.0,
         name: str = "LQR",
     ) -> None:
         if reference_shaper is not None and reference_shaper not in SHAPERS:
@@ -457,6 +495,9 @@ class LQRPolicy:
         self.rate_noise = float(rate_noise)
         self.observer_modes = bool(observer_modes)
         self.observer_init = None if observer_init is None else bool(observer_init)
+        self.observer_weight = float(observer_weight)
+        if not (self.observer_weight >= 0 and math.isfinite(self.observer_weight)):
+            raise ValueError(f"observer_weight must be finite and >= 0, got {observer_weight!r}")
         self._init_filter = False  # observer_init for the episode (reset)
         self._k = 0
         self._last: tuple | None = None  # what state_features() reports (set by act())
@@ -490,7 +531,8 @@ class LQRPolicy:
         Returns
         -------
         dict
-            ``K`` (3, 6 + 2 m) on the reduced state (zero on the observer modes),
+            ``K`` (3, 6 + 2 m) on the reduced state (zero on the observer modes
+            without ``observer_weight``),
             ``L`` (2 m, 4) Kalman gain of the modal observer, ``Ao`` (2 m, 2 m),
             ``Bo`` (2 m, 3), ``C`` (4, 2 m) of the modal part (measured
             ``[phi_x - phi0_x, phi_x_dot, phi_y - phi0_y, phi_y_dot]``), ``phi0``
@@ -506,14 +548,30 @@ class LQRPolicy:
         Q, R = self.weights(x_tr, L, m)
         w_p = math.sqrt(model.params.g / L)
         # sway cost on the payload displacement relative to the trolley, L phi [m]
-        # (the pendulum modes only: the observer modes are estimated, not weighted)
+        # of the pendulum modes
         for j in range(2):
             i = 6 + 2 * j
             c = L * phi_hat[j, j] / self.sway_weight
             Q[i, i] = c**2
             Q[i + 1, i + 1] = (c / w_p) ** 2
         # LQR on drives and pendulum modes; the observer modes get no feedback (K = 0)
+        # unless observer_weight: their payload swing (sway Jacobian times the mode
+        # shape [m per unit coordinate]) then costs observer_weight times the pendulum's,
+        # amplitude sqrt(eta^2 + (deta / omega)^2) as for the pendulum modes
         c = slice(0, 10)
+        if self.observer_weight > 0 and m > 2:
+            if res is None:
+                res = modal_analysis(model, float(x_tr), float(l), check=False)
+            J = sway_jacobian(model, res.x0)
+            cols = [shapes[d] for d in ("slewing", "radial") if d in shapes]
+            S_obs = np.hstack(cols)
+            Kb = -np.diag(A[7::2, 6::2])[2:]  # omega^2 of each observer coordinate
+            for j in range(S_obs.shape[1]):
+                i = 10 + 2 * j
+                cj = self.observer_weight * np.linalg.norm(J @ S_obs[:, j]) / self.sway_weight
+                Q[i, i] = cj**2
+                Q[i + 1, i + 1] = cj**2 / max(Kb[j], 1e-6)
+            c = slice(0, 6 + 2 * m)
         P = sla.solve_discrete_are(Ad[c, c], Bd[c], Q[c, c], R)
         K = np.zeros((3, 6 + 2 * m))
         K[:, c] = np.linalg.solve(R + Bd[c].T @ P @ Bd[c], Bd[c].T @ P @ Ad[c, c])
