@@ -31,11 +31,12 @@ residual sway on the validation seeds of the training range).
 The filter also carries the next modes the rope angles see
 (``observer_modes``): the tower torsion and the double pendulum in slewing,
 the double pendulum radially, all near 4 rad/s for the reference crane.
-Without them the filter reads their 4 rad/s content as pendulum motion and the loop pumps energy into them: on the full
-26-state linearisation (:func:`closed_loop`, true randomised stiffness, 1 %
-structural damping) the double-pendulum / torsion pair then grows at up to
-0.05 1/s (episode seed 5019 of the training range: 0.049 1/s at the start,
-0.011 1/s at the target, where the crane then never meets the sway tolerance
+Without them the filter reads their 4 rad/s content as pendulum motion and the
+loop pumps energy into them: on the full 26-state linearisation
+(:func:`closed_loop`, true randomised stiffness, 1 % structural damping) the
+double-pendulum / torsion pair then grows at up to 0.05 1/s (episode seed 5019
+of the training range: 0.049 1/s at the start, 0.011 1/s at the target, where
+the crane then never meets the sway tolerance
 and times out), and every episode checked had a growing mode. With them the
 growth is below 1e-3 1/s at every scheduling node and between nodes (0.0065
 1/s at one node where the randomised torsion stiffness moves the torsion
