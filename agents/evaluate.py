@@ -50,8 +50,8 @@ class SB3Policy:
 
     ``which="best"`` loads ``best_model.zip`` with ``best_vecnormalize.pkl`` (the
     ``EvalCallback``'s best), falling back to ``final_model.zip`` with
-    ``vecnormalize.pkl`` where there is no best model (the shipped transport agent
-    is a final model); ``which="final"`` loads the final one. ``model_file``: the
+    ``vecnormalize.pkl`` where there is no best model (a run without evaluations);
+    ``which="final"`` loads the final one. ``model_file``: the
     model actually loaded.
     """
 

@@ -7,8 +7,9 @@
   ZVD-shaped trapezoid reference and the swing it causes (two-degree-of-freedom),
   re-planned on the nonlinear design model so that it ends without swing
   (:mod:`agents.baselines.planning`), its filter started from the first
-  measurement in transport (``observer_init``); ``"LQR-linear"``: the linear
-  design's reference and a filter started at rest, as the LQR was before.
+  measurement in transport (``observer_init``); the observer modes weighted in its
+  design (``observer_weight``); ``"LQR-linear"``: the linear design's reference, a
+  filter started at rest and the observer modes not weighted, as the LQR was before.
 
 :func:`baseline_policies` returns one of each (the evaluation's default set);
 :func:`make_baseline` builds one by name (``"trapezoid"``, ``"ZV-rigid"``, ...,

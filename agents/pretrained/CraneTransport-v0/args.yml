@@ -4,11 +4,11 @@ device: cpu
 engine: sb3
 env: crane_env/CraneTransport-v0
 env_kwargs: null
-eval_episodes: 16
+eval_episodes: null
 eval_freq: null
 final_eval_episodes: 10
 hyperparams: None
-log_folder: /tmp/runs8/e
+log_folder: /tmp/runs9/s4
 n_envs: null
 n_timesteps: 400000
 no_final_eval: true
@@ -17,10 +17,4 @@ num_env_runners: null
 resume: false
 save_freq: null
 seed: 4
-set:
-- learning_rate:1e-4
-- n_steps:1024
-- batch_size:512
-- n_epochs:5
-- target_kl:0.015
-- residual.shaping.potential:20.0
+set: null
