@@ -569,6 +569,26 @@ def test_lqr_observer_weight_damps_the_double_pendulum():
                 assert growth.max() < 1e-3, (x, l, growth.max())
 
 
+def test_lqr_observer_weight_without_payload():
+    """Hook only: the observer carries the tower torsion alone (m = 3 coordinates); the
+    weight gives it gains (zero without), and the closed loop on the full linearisation
+    does not grow (|growth| < 1e-3 1/s; measured ~1e-14: the undamped hook pendulum)."""
+    from agents.baselines.lqr import closed_loop
+
+    env = _env({**ISSUE_POINT, "payload_mass": 0.0, "trolley_target": 10.0, "rope_target": 8.0})
+    env.reset(seed=0)
+    ctx, ep = context_from_env(env), env.unwrapped.episode
+    for w in (0.0, 1.0):
+        p = LQRPolicy(observer_weight=w)
+        p.reset(ctx)
+        K = p.schedule["K"]
+        assert K.shape[-1] == 6 + 2 * 3
+        assert (np.abs(K[..., 10:]).max() > 1e-4) == (w > 0)
+        for x, l in ((ctx.start[1], ctx.start[2]), (ctx.target[1], ctx.target[2])):
+            rho, _ = closed_loop(p.scheduled(x, l), ep.model, x, l, ctx.control_period, ep.model.D)
+            assert math.log(rho) / ctx.control_period < 1e-3
+
+
 def test_lqr_observer_weight_is_checked():
     with pytest.raises(ValueError, match="observer_weight"):
         LQRPolicy(observer_weight=-1.0)

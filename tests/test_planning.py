@@ -120,7 +120,8 @@ def test_lqr_on_its_design_model_applies_the_plan_without_feedback():
     sway, no noise) the LQR tracking the planned reference and the observer's estimate
     along it (``observed_reference``) commands the planned accelerations: its feedback
     stays below 1e-5 of full scale during the reference (measured 1.5e-6: float32
-    actions) and below 2e-3 after it (measured 9e-4: past the reference the estimate's
+    actions) and below 2e-3 after it (measured 5.4e-4; 9e-4 with the observer modes not
+    weighted: past the reference the estimate's
     reference assumes the crane exactly at rest, the plan leaves 0.005 mm and the faster
     modes), and the crane arrives when the reference ends (the start of the hold). With
     the linear design's reference the feedback has to remove the swing of NL_MOVE
@@ -150,7 +151,7 @@ def test_lqr_on_its_design_model_applies_the_plan_without_feedback():
 
 def test_planned_lqr_arrives_sooner_with_less_sway():
     """Training-range episode 3002 of the validation seeds (slewing, hoisting, initial
-    sway, randomised structure): the planned reference's LQR arrives 27.6 s / 10 mm,
+    sway, randomised structure): the planned reference's LQR arrives 27.6 s / 1.9 mm,
     the linear design's 40.6 s / 31 mm (measured). Bounds: 5 s and 10 mm better."""
     env = gym.make("crane_env/CraneTransport-v0")
     new = run_episode(env, make_baseline("LQR"), 3002)

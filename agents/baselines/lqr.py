@@ -17,7 +17,8 @@ model, the lowest slewing and the lowest radial one,
 
 with the elastic frequencies ``omega_k`` and input participations of the
 full model (so the slewing pendulum is designed at its lowered frequency);
-the faster modes are not controlled. The modal coordinates are estimated by
+the faster modes the rope angles see are added as observer modes (below),
+the rest are not controlled. The modal coordinates are estimated by
 a steady-state Kalman filter (known input: the applied drive accelerations)
 from the measured rope angles and rates, ``phi - phi_0 = sum_k phi_hat_k
 eta_k`` (``phi_0``: rope angle at rest). Its deliberately slow tuning (angle
@@ -40,8 +41,8 @@ the crane then never meets the sway tolerance
 and times out), and every episode checked had a growing mode. With them the
 growth is below 1e-3 1/s at every scheduling node and between nodes (0.0065
 1/s at one node where the randomised torsion stiffness moves the torsion
-mode across the double pendulum; the undamped double pendulum itself stays
-at |z| = 1, as in the open-loop model).
+mode across the double pendulum; without ``observer_weight`` the undamped
+double pendulum itself stays at |z| = 1, as in the open-loop model).
 
 The observer modes are also weighted (``observer_weight``, default 1): the
 payload swing relative to the trolley that each observer coordinate causes
@@ -57,7 +58,15 @@ transport time unchanged, worst 23 -> 10 mm and 41 -> 22 mm; in sway
 damping (20 per range) -2.4 +- 1.0 / -1.9 +- 0.7 mm. On the full
 linearisation of the randomised plant (:func:`closed_loop`) the loop stays
 stable: weight 1 moves the slowest closed-loop eigenvalue from |z| = 1 to a
-decay of 2e-4 to 0.04 1/s (8 training-range episodes).
+decay of 2e-4 to 0.04 1/s (8 training-range episodes, seeds 3000-3007). Heavy
+payloads lift the double pendulum to about 13 rad/s, where it barely swings
+the payload and its weight is small: there it decays at only ~5e-5 1/s (a
+40-episode scan, 3490 kg). Within a direction the observer modes may be a
+rotated basis (:func:`reduced_model`); the cost is put on the diagonal of
+that basis (each coordinate's own swing and frequency), an approximation
+where torsion and double pendulum veer (light payloads: the swing of the
+rotated coordinates differs from the eigenmodes' by up to half), exact at
+the first scheduling node.
 
 Control law
 -----------
@@ -538,7 +547,8 @@ class LQRPolicy:
             ``Bo`` (2 m, 3), ``C`` (4, 2 m) of the modal part (measured
             ``[phi_x - phi0_x, phi_x_dot, phi_y - phi0_y, phi_y_dot]``), ``phi0``
             (2,), ``Ad``, ``Bd`` and the closed-loop eigenvalues ``eig`` of the
-            controlled part (drives and pendulum modes) under state feedback.
+            controlled part (drives and pendulum modes, and the observer modes with
+            ``observer_weight``) under state feedback on the design model.
         """
         A, B, phi_hat, phi0, shapes = reduced_model(
             model, x_tr, l, self.observer_modes, reference, radial, res
@@ -558,7 +568,8 @@ class LQRPolicy:
         # LQR on drives and pendulum modes; the observer modes get no feedback (K = 0)
         # unless observer_weight: their payload swing (sway Jacobian times the mode
         # shape [m per unit coordinate]) then costs observer_weight times the pendulum's,
-        # amplitude sqrt(eta^2 + (deta / omega)^2) as for the pendulum modes
+        # amplitude sqrt(eta^2 + (deta / omega)^2) as for the pendulum modes, on the
+        # diagonal of the (possibly rotated) observer basis: see the module docstring
         c = slice(0, 10)
         if self.observer_weight > 0 and m > 2:
             if res is None:
@@ -886,11 +897,11 @@ class LQRPolicy:
         while the plan runs: the plan's undamped design model keeps swinging in them
         where the damped crane does not.) Once the reference has ended the plan is the
         target at rest, and this is the env's own sway of ``x``, all modes (the
-        plan's pendulum modes end at rest; what its uncontrolled double-pendulum mode
-        still swings is not part of the plan). An initial rope angle ``theta`` counts
-        as about ``theta (l + l_dp)``; on the design model without one this is the
-        (small) difference the feedback makes. 0 without a plan (the linear
-        reference, sway damping).
+        plan's pendulum modes end at rest; what its double-pendulum mode, which
+        the plan does not shape, still swings is not part of the plan). An initial
+        rope angle ``theta`` counts as about ``theta (l + l_dp)``; on the design
+        model without one this is the (small) difference the feedback makes. 0
+        without a plan (the linear reference, sway damping).
         """
         if self._last is None:
             raise RuntimeError("LQRPolicy.unplanned_sway() needs a preceding act() in this episode")
