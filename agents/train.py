@@ -301,7 +301,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--num-env-runners", type=int, default=None,
                     help="rllib: remote env-runner actors (default from the yml: 0)")
     ap.add_argument("--address", default=None,
-                    help="rllib: Ray cluster (auto, ray://host:10001; default: a local one)")
+                    help="rllib: Ray cluster (local, auto, ray://host:10001; default: a local one)")
     return ap
 
 
