@@ -300,7 +300,7 @@ class ResidualController:
         a = np.clip(self.base_action + s * r, -1.0, 1.0).astype(np.float32)
         self.base.applied(a)
         if self.spec.acts_on == "reference":  # what the crane got beyond the base command
-            self.base.shift_reference((a.astype(np.float64) - self.base_action) * self.base._a_max)
+            self.base.shift_reference((a.astype(np.float64) - self.base_action) * self.base.a_max)
         return a
 
 

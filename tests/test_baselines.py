@@ -351,6 +351,20 @@ def test_lqr_schedule_interpolates_arrays_as_scalars():
     np.testing.assert_array_equal(p.scheduled(xs[0], ls[-1])["K"], p.schedule["K"][0, -1])
 
 
+def test_lqr_a_max_is_the_episodes_drive_limits():
+    """``a_max`` (what the residual's reference shift converts with) is the episode's
+    limits after ``reset`` and a clear error before it."""
+    p = LQRPolicy()
+    with pytest.raises(RuntimeError, match="reset"):
+        _ = p.a_max
+    env = gym.make("crane_env/CraneTransport-v0")
+    env.reset(seed=3)
+    ctx = context_from_env(env)
+    p.reset(ctx)
+    np.testing.assert_array_equal(p.a_max, np.asarray(ctx.a_max, float))
+    assert np.all(p.a_max > 0.0)
+
+
 def test_lqr_rejects_an_unknown_reference_shaper():
     with pytest.raises(ValueError, match="reference_shaper"):
         LQRPolicy(reference_shaper="ZVDD")

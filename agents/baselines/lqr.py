@@ -603,6 +603,14 @@ class LQRPolicy:
         return {"K": K, "L": Lk, "Ao": Ao, "Bo": Bo, "C": C, "phi0": phi0,
                 "Ad": Ad, "Bd": Bd, "eig": eig, "shapes": shapes}  # fmt: skip
 
+    @property
+    def a_max(self) -> np.ndarray:
+        """Drive acceleration limits of the current episode (slewing [rad/s^2],
+        trolley [m/s^2], hoist [m/s^2]): an action of 1 is this acceleration."""
+        if not hasattr(self, "_a_max"):
+            raise RuntimeError("LQRPolicy.a_max is set by reset(context); call reset first")
+        return self._a_max
+
     def reset(self, context: EpisodeContext) -> None:
         """Design the reference and the gain schedule of the episode."""
         self._a_max = np.asarray(context.a_max, float)
