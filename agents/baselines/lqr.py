@@ -577,12 +577,12 @@ class LQRPolicy:
             J = sway_jacobian(model, res.x0)
             cols = [shapes[d] for d in ("slewing", "radial") if d in shapes]
             S_obs = np.hstack(cols)
-            Kb = -np.diag(A[7::2, 6::2])[2:]  # omega^2 of each observer coordinate
+            w2 = -np.diag(A[7::2, 6::2])[2:]  # omega^2 of each observer coordinate [1/s^2]
             for j in range(S_obs.shape[1]):
                 i = 10 + 2 * j
                 cj = self.observer_weight * np.linalg.norm(J @ S_obs[:, j]) / self.sway_weight
                 Q[i, i] = cj**2
-                Q[i + 1, i + 1] = cj**2 / max(Kb[j], 1e-6)
+                Q[i + 1, i + 1] = cj**2 / max(w2[j], 1e-6)
             c = slice(0, 6 + 2 * m)
         P = sla.solve_discrete_are(Ad[c, c], Bd[c], Q[c, c], R)
         K = np.zeros((3, 6 + 2 * m))
