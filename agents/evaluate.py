@@ -16,23 +16,31 @@ drive effort and success rate, as mean and worst case.
 
 Run folders of either engine (stable-baselines3 or RLlib, ``engine:`` in their
 ``config.yml``) are loaded with the matching adapter.
+
+The episodes run through the compiled vector env (``--vector N`` slots): each slot
+runs one episode (policy, seed) and then the next pending one, the residual-sway
+windows in one batch (:class:`ResidualSwayBatch`); the records equal the serial
+route's (``--serial``) episode for episode (:func:`evaluate`: what falls back to it).
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import json
-import math
 import os
 import sys
+from collections import deque
 from pathlib import Path
 
 import numpy as np
+from gymnasium.utils import seeding
 
-from agents.policy import EpisodeContext, context_from_env
+from agents.policy import EpisodeContext, context_from_env, context_from_episode
 from agents.report import (
     RANGES,
     EpisodeResult,
+    EpisodeTally,
     comparison_table,
     markdown_table,
     paired_comparison,
@@ -47,16 +55,25 @@ from agents.runs import (
     run_config,
     run_engine,
 )
+from crane_env.envs import metrics
 from crane_env.envs.metrics import RESIDUAL_WINDOW_S, residual_sway
+from crane_env.envs.vector import CraneVectorEnv
+from crane_env.model import kernels
+from crane_env.model.coordinates import QA_DOT
+from crane_env.model.simulation import BatchModel
 from crane_env.util.atomic import atomic_write_text
+from crane_env.util.progress import progress
 from crane_env.util.raytools import RayTaskFailed
 
 PRETRAINED = Path(__file__).with_name("pretrained")
+#: Vector slots (episodes stepped together) of the default route on more than one core.
+VECTOR_SLOTS = 16
 
 __all__ = [
-    "PRETRAINED", "RANGES", "RESIDUAL_WINDOW_S", "EpisodeResult", "SB3Policy", "build_parser",
-    "build_policies", "evaluate", "load_run_policy", "main", "residual_sway", "run_engine",
-    "run_episode",
+    "PRETRAINED", "RANGES", "RESIDUAL_WINDOW_S", "VECTOR_SLOTS", "EpisodeResult", "EpisodeTally",
+    "ResidualSwayBatch", "SB3Policy", "SlotVectorEnv", "build_parser", "build_policies",
+    "evaluate", "load_run_policy", "main", "residual_sway", "run_engine", "run_episode",
+    "slot_copy",
 ]  # fmt: skip
 
 
@@ -103,6 +120,13 @@ class SB3Policy:
         suffix = "" if spec is None else f"+{spec.base}"
         self.name = name or f"{algo}{suffix}:{folder.name}"
 
+    def spawn(self) -> SB3Policy:
+        """A copy for one more concurrent episode: the same model, its own base controller."""
+        twin = copy.copy(self)
+        if self.residual is not None:  # a fresh ResidualController of the same spec
+            twin.residual = type(self.residual)(self.residual.spec)
+        return twin
+
     def reset(self, context: EpisodeContext) -> None:
         """Plain RL policies ignore the context; residual ones design their base controller."""
         if self.residual is not None:
@@ -147,41 +171,232 @@ def run_episode(env, policy, seed: int, keep_trace: bool = False) -> EpisodeResu
     policy.reset(context_from_env(env))
     u = env.unwrapped
     core = u.core
-    dt = core.control_period
-    peak, jib2, effort, n, total_reward = 0.0, 0.0, 0.0, 0, 0.0
-    trace = {"t": [], "sway": [], "distance": []} if keep_trace else {}
-    success = False
+    tally = EpisodeTally(seed, core.control_period, keep_trace)
     while True:
         a = np.clip(np.asarray(policy.act(obs, info), dtype=np.float32), -1.0, 1.0)
         obs, reward, term, trunc, info = env.step(a)
-        total_reward += float(reward)
-        n += 1
-        s = u.payload_sway()
-        peak = max(peak, s)
-        jib2 += info.get("jib_tip_deflection_m", 0.0) ** 2
-        effort += float(a @ a) / 3.0
-        if keep_trace:
-            trace["t"].append(n * dt)
-            trace["sway"].append(s)
-            trace["distance"].append(info.get("distance_m", 0.0))
+        tally.step(a, reward, u.payload_sway(), info)
         if term or trunc:
-            success = bool(info.get("success", False))
             break
-    # arrival: the step at which the final hold window began (it ends with the termination)
-    t_transport = n * dt - (core.hold_time - dt if success else 0.0)
-    resid = u.residual_sway()
-    return EpisodeResult(
-        seed=seed,
-        success=success,
-        transport_time_s=t_transport,
-        residual_sway_m=resid,
-        peak_sway_m=peak,
-        jib_tip_rms_m=math.sqrt(jib2 / max(n, 1)),
-        drive_effort=effort / max(n, 1),
-        steps=n,
-        trace=trace,
-        episode_return=total_reward,
-    )
+    success = bool(info.get("success", False))
+    return tally.result(success, core.hold_time, u.residual_sway())
+
+
+class SlotVectorEnv(CraneVectorEnv):
+    """The compiled vector env with a chosen seed for each row's next episode.
+
+    :meth:`seed_next` makes the row's next autoreset (next-step mode) draw its
+    episode as a single env's ``reset(seed=seed)``; :meth:`park` stops a row with
+    no episode left to run (it stays resetting, which the kernel skips, and draws
+    no new episode); :meth:`payload_sway`: the single env's, of one row.
+    """
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.parked = np.zeros(self.num_envs, dtype=bool)
+
+    def seed_next(self, i: int, seed: int) -> None:
+        """Row ``i``'s next episode is the one a single env draws with ``reset(seed=seed)``."""
+        self._rngs[i] = seeding.np_random(seed)[0]
+
+    def park(self, i: int) -> None:
+        """Stop row ``i`` (at the end of its episode) for the rest of the run."""
+        self.parked[i] = True
+        self._done[i] = True
+
+    def _new_episode(self, i: int, options: dict | None) -> None:
+        if not self.parked[i]:
+            super()._new_episode(i, options)
+
+    def step(self, actions):
+        """:meth:`CraneVectorEnv.step`; the parked rows stay parked."""
+        out = super().step(actions)
+        self._done[self.parked] = True
+        return out
+
+    def payload_sway(self, i: int) -> float:
+        """Payload sway [m] of row ``i`` at its last observation."""
+        return metrics.payload_sway(self._pts[i])
+
+
+def slot_vector_env(env_id: str, num_envs: int, randomization: str, env_kwargs: dict):
+    """A :class:`SlotVectorEnv` of ``num_envs`` rows with what ``gymnasium.make(env_id,
+    randomization=..., **env_kwargs)`` builds (the spec's kwargs and step limit)."""
+    import gymnasium as gym
+    from gymnasium.envs.registration import load_env_creator
+
+    spec = gym.spec(env_id)
+    kw = {**spec.kwargs, **env_kwargs, "randomization": randomization}
+    max_steps = kw.pop("max_episode_steps", spec.max_episode_steps)
+    task = load_env_creator(spec.entry_point).task
+    return SlotVectorEnv(num_envs, task=task, max_episode_steps=max_steps, **kw)
+
+
+class ResidualSwayBatch:
+    """:func:`crane_env.envs.metrics.residual_sway` of many finished episodes at once.
+
+    Each episode added takes a free row of one :class:`BatchModel`; every
+    :meth:`step` brakes all rows for one control period in one compiled call and
+    measures their sway as the serial metric does (bit for bit: the same brake
+    command, integrator and points kernel per row); :attr:`done` holds the ended
+    windows' sway by key. Episodes with the ``drive_lag`` effect, and any added
+    while every row is busy, are measured at once by the serial metric.
+    """
+
+    def __init__(self, core, capacity: int) -> None:
+        self.core, self.capacity, self.batch = core, capacity, None
+        self.periods = round(RESIDUAL_WINDOW_S / core.control_period)
+        self.keys: list = [None] * capacity
+        self.busy = np.zeros(capacity, dtype=bool)
+        self.left = np.zeros(capacity, dtype=np.int64)
+        self.resid = np.zeros(capacity)
+        self.done: dict = {}  # key -> residual sway [m] of the windows that have ended
+
+    def add(self, key, ep) -> None:
+        """Start the residual-sway window of episode ``ep`` (at its end) under ``key``."""
+        free = np.flatnonzero(~self.busy)
+        if self.core.drive_lag_tau is not None or len(free) == 0:
+            self.done[key] = residual_sway(self.core, ep)
+            return
+        i = int(free[0])
+        if self.batch is None:
+            self.batch = BatchModel([ep.model] * self.capacity)
+            self.X = np.tile(ep.x, (self.capacity, 1))
+            self.S = np.tile(self.core.imu, (self.capacity, 1))
+            self.pts = np.zeros((self.capacity, 3, 6))
+            self.sens = np.zeros((self.capacity, 12))
+        else:
+            self.batch.set_model(i, ep.model)
+        self.X[i] = ep.x
+        self.keys[i], self.busy[i], self.left[i], self.resid[i] = key, True, self.periods, 0.0
+
+    def step(self) -> None:
+        """One control period of braking for every busy row."""
+        if not self.busy.any():
+            return
+        core, b, dt = self.core, self.batch, self.core.control_period
+        brake = np.clip(-self.X[:, QA_DOT] / dt, -core.a_max, core.a_max)
+        brake[~self.busy] = 0.0
+        status = np.where(self.busy, kernels.OK, -1).astype(np.int64)
+        prev = self.X.copy()
+        b.step(self.X, brake, dt, status)
+        failed = self.busy & (status != kernels.OK)
+        self.X[failed] = prev[failed]  # the metric stops at the last finite state
+        kernels.observe_batch(b.variant_index, self.X, b.P, self.S, self.pts, self.sens)
+        for i in np.flatnonzero(self.busy):
+            if not failed[i]:
+                self.resid[i] = max(self.resid[i], metrics.payload_sway(self.pts[i]))
+                self.left[i] -= 1
+            if failed[i] or self.left[i] == 0:
+                self.done[self.keys[i]] = float(self.resid[i])
+                self.busy[i] = False
+
+    def drain(self) -> None:
+        """Step until every window has ended."""
+        while self.busy.any():
+            self.step()
+
+
+def slot_copy(policy):
+    """An independent copy of ``policy`` for one vector slot, or None (run it serially).
+
+    SB3 policies share their model (:meth:`SB3Policy.spawn`); RLlib policies run
+    serially; others (the baselines) are deep copies, and serially if they cannot
+    be copied.
+    """
+    if isinstance(policy, SB3Policy):
+        return policy.spawn()
+    if type(policy).__module__ == "agents.rllib":
+        return None
+    try:
+        return copy.deepcopy(policy)
+    except (TypeError, copy.Error, AttributeError, RuntimeError):
+        return None
+
+
+def _row(infos: dict, i: int) -> dict:
+    """Row ``i`` of a vector env's dict-of-arrays info, as a single env's info."""
+    out = {}
+    for k, v in infos.items():
+        if k.startswith("_"):
+            continue
+        mask = infos.get("_" + k)
+        if mask is not None and not mask[i]:
+            continue
+        out[k] = _row(v, i) if isinstance(v, dict) else v[i]
+    return out
+
+
+class _Slot:
+    """What one vector slot runs: a job (index into the jobs) and its episode."""
+
+    job: int | None = None
+    state = "idle"  # "run": in an episode; "reset": its row resets at the next step
+    policy = tally = obs = info = action = None
+
+
+def _vector_range(
+    policies: list, ks: list[int], env_id: str, rng_name: str, episodes: int, seed: int,
+    keep_traces: bool, env_kwargs: dict, slots: int, bar,
+) -> dict:  # fmt: skip
+    """Episodes of the policies ``ks`` on one range through the vector env.
+
+    Returns ``{(k, i): EpisodeResult}`` for episode ``i`` (seed ``seed + i``).
+    """
+    jobs = [(k, seed + i, keep_traces and i == 0) for k in ks for i in range(episodes)]
+    n = min(slots, len(jobs))
+    venv = slot_vector_env(env_id, n, rng_name, env_kwargs)
+    core = venv.core
+    pending = deque(range(n, len(jobs)))
+    copies: dict[tuple[int, int], object] = {}
+    ended: dict[int, tuple[EpisodeTally, bool]] = {}
+    pool = ResidualSwayBatch(core, n)
+    slot = [_Slot() for _ in range(n)]
+
+    def start(i: int, j: int, obs: np.ndarray, info: dict) -> None:
+        k, s, keep = jobs[j]
+        if (i, k) not in copies:
+            copies[(i, k)] = slot_copy(policies[k])
+        sl = slot[i]
+        sl.job, sl.state, sl.policy = j, "run", copies[(i, k)]
+        sl.policy.reset(context_from_episode(core, venv.episodes[i]))
+        sl.tally = EpisodeTally(s, core.control_period, keep)
+        sl.obs, sl.info = obs, info
+
+    obs, infos = venv.reset(seed=[jobs[j][1] for j in range(n)])
+    for i in range(n):
+        start(i, i, obs[i], _row(infos, i))
+    actions = np.zeros((n, 3), dtype=np.float32)
+    while any(sl.state != "idle" for sl in slot):
+        for i, sl in enumerate(slot):
+            if sl.state == "run":
+                a = np.clip(np.asarray(sl.policy.act(sl.obs, sl.info), dtype=np.float32), -1, 1)
+                sl.action = actions[i] = a
+        obs, rew, term, trunc, infos = venv.step(actions)
+        pool.step()
+        for i, sl in enumerate(slot):
+            if sl.state == "reset":  # the row's autoreset drew the job's episode
+                start(i, sl.job, obs[i], _row(infos, i))
+                continue
+            if sl.state != "run":
+                continue
+            info = _row(infos, i)
+            sl.tally.step(sl.action, rew[i], venv.payload_sway(i), info)
+            sl.obs, sl.info = obs[i], info
+            if term[i] or trunc[i]:
+                ended[sl.job] = (sl.tally, bool(info.get("success", False)))
+                pool.add(sl.job, venv.episodes[i])
+                bar.update()
+                if pending:
+                    sl.job, sl.state = pending.popleft(), "reset"
+                    venv.seed_next(i, jobs[sl.job][1])
+                else:
+                    sl.state = "idle"
+                    venv.park(i)
+    pool.drain()
+    venv.close()
+    return {(jobs[j][0], jobs[j][1] - seed): tally.result(ok, core.hold_time, pool.done[j])
+            for j, (tally, ok) in ended.items()}  # fmt: skip
 
 
 def evaluate(
@@ -194,13 +409,25 @@ def evaluate(
     env_kwargs: dict | None = None,
     ray_address: str | None = None,
     max_retries: int = 2,
+    vector: int | None = None,
+    quiet: bool = False,
 ):
     """Run every policy on the same seeded episodes; returns (records, traces).
+
+    Episode ``i`` of every policy and range is seeded ``seed + i``. ``vector``: the
+    number of vector slots (:func:`_vector_range`: the policies' episodes of a range
+    share the slots; every slot has its own copy of each policy, :func:`slot_copy`);
+    0 runs the episodes one after another in a single env; None (default):
+    :data:`VECTOR_SLOTS` where the batch kernels have more than one thread
+    (:func:`crane_env.model.kernels.max_threads`), else 0. Both routes give the same
+    records. Serially in any case: RLlib policies and policies that cannot be
+    copied, and envs with ``effects`` that add degrees of freedom.
 
     With ``ray_address`` (``"local"``, ``"auto"``, ``"ray://host:10001"``) every
     episode is a Ray task (policies shipped once through the object store;
     a failed task is retried ``max_retries`` times, then reported as
     :class:`crane_env.util.raytools.RayTaskFailed`); the records equal the serial ones.
+    ``quiet``: no progress bar (there is one on standard error when it is a terminal).
     """
     import gymnasium as gym
 
@@ -208,6 +435,11 @@ def evaluate(
 
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if vector is None:
+        vector = VECTOR_SLOTS if kernels.max_threads() > 1 else 0
+    if vector < 0:
+        raise ValueError(f"vector must be >= 0 slots, got {vector}")
+    env_kwargs = dict(env_kwargs or {})
     records, traces = [], {}
     if ray_address is not None:
         from crane_env.util.raytools import connect, ray_map
@@ -215,7 +447,7 @@ def evaluate(
         connect(ray_address)
         jobs = [(r, k, seed + i, keep_traces and i == 0)
                 for r in ranges for k in range(len(policies)) for i in range(episodes)]  # fmt: skip
-        done = ray_map(_episode_task, jobs, shared=(policies, env_id, dict(env_kwargs or {})),
+        done = ray_map(_episode_task, jobs, shared=(policies, env_id, env_kwargs),
                        max_retries=max_retries, what="episode")  # fmt: skip
         results = dict(zip(jobs, done, strict=True))
         for rng_name in ranges:
@@ -225,16 +457,32 @@ def evaluate(
                 records.append(summarize(pol.name, rng_name, res))
                 traces[(pol.name, rng_name)] = res
         return records, traces
-    for rng_name in ranges:
-        env = gym.make(env_id, randomization=rng_name, **(env_kwargs or {}))
-        for pol in policies:
-            res = [
-                run_episode(env, pol, seed + i, keep_trace=keep_traces and i == 0)
-                for i in range(episodes)
-            ]
-            records.append(summarize(pol.name, rng_name, res))
-            traces[(pol.name, rng_name)] = res
-        env.close()
+    from crane_env.model.extensions import DOF_EXTENSIONS
+
+    # extra degrees of freedom choose a stable step per episode; one batch has one step
+    extra_dofs = set(env_kwargs.get("effects") or {}) & set(DOF_EXTENSIONS)
+    vec = [] if vector == 0 or extra_dofs else [
+        k for k, p in enumerate(policies) if slot_copy(p) is not None]  # fmt: skip
+    total = len(ranges) * len(policies) * episodes
+    with progress(total=total, desc="episodes", quiet=quiet) as bar:
+        for rng_name in ranges:
+            bar.set_postfix(rng_name)
+            res = {}
+            if vec:
+                res = _vector_range(policies, vec, env_id, rng_name, episodes, seed,
+                                    keep_traces, env_kwargs, vector, bar)  # fmt: skip
+            serial = [k for k in range(len(policies)) if k not in vec]
+            env = gym.make(env_id, randomization=rng_name, **env_kwargs) if serial else None
+            for k in serial:
+                for i in range(episodes):
+                    res[(k, i)] = run_episode(env, policies[k], seed + i, keep_traces and i == 0)
+                    bar.update()
+            if env is not None:
+                env.close()
+            for k, pol in enumerate(policies):
+                episodes_k = [res[(k, i)] for i in range(episodes)]
+                records.append(summarize(pol.name, rng_name, episodes_k))
+                traces[(pol.name, rng_name)] = episodes_k
     return records, traces
 
 
@@ -279,6 +527,7 @@ examples:
   python -m agents.evaluate --policies trapezoid ZV-modal LQR --episodes 20 --plots plots/
   python -m agents.evaluate --pretrained --policies LQR --compare LQR  # paired differences
   python -m agents.evaluate --run logs/ppo_rllib/CraneTransport-v0_0 --ray auto
+  python -m agents.evaluate --policies LQR --serial --quiet  # one episode after another
 """
 
 
@@ -314,6 +563,12 @@ def build_parser() -> argparse.ArgumentParser:
                     "ray://host:10001, or local (start a local instance)")  # fmt: skip
     ap.add_argument("--max-retries", type=int, default=2,
                     help="retries of a failed Ray task before the run fails")
+    ap.add_argument("--vector", type=int, default=None, metavar="N",
+                    help=f"episodes stepped together in the compiled vector env (default: "
+                    f"{VECTOR_SLOTS}, 0 on one core; 0: one after another, as --serial)")
+    ap.add_argument("--serial", action="store_true",
+                    help="run the episodes one after another (same records)")
+    ap.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     return ap
 
 
@@ -362,6 +617,7 @@ def _run(args: argparse.Namespace) -> int:
             pols, args.env, args.episodes, args.seed, args.ranges,
             keep_traces=args.plots is not None, env_kwargs=env_kwargs,
             ray_address=args.ray, max_retries=args.max_retries,
+            vector=0 if args.serial else args.vector, quiet=args.quiet,
         )  # fmt: skip
         paired = [] if args.compare is None else paired_comparison(traces, args.compare)
     except (ValueError, FileNotFoundError, KeyError, ImportError) as exc:

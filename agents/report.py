@@ -1,8 +1,9 @@
 """Tables, paired comparisons and figures of an evaluation (:mod:`agents.evaluate`).
 
-Per policy and randomisation range, :func:`summarize` reduces the episodes'
-:class:`EpisodeResult` to the evaluation's JSON record (means, worst cases,
-success rate), :func:`markdown_table` prints the records,
+:class:`EpisodeTally` sums an episode up step by step into its
+:class:`EpisodeResult`; per policy and randomisation range, :func:`summarize`
+reduces the episodes' results to the evaluation's JSON record (means, worst
+cases, success rate), :func:`markdown_table` prints the records,
 :func:`paired_comparison` and :func:`comparison_table` give the
 episode-by-episode differences against a reference policy (the policies ran
 the same seeded episodes), :func:`plots` draws trajectories, sway envelopes and
@@ -36,6 +37,53 @@ class EpisodeResult:
     steps: int
     trace: dict = field(default_factory=dict, repr=False)
     episode_return: float = 0.0  # sum of the env's rewards
+
+
+class EpisodeTally:
+    """Running figures of one episode, step by step, and its :class:`EpisodeResult`.
+
+    Both routes of :func:`agents.evaluate.evaluate` feed it the same numbers in the same order,
+    so their results agree bit for bit.
+    """
+
+    def __init__(self, seed: int, control_period: float, keep_trace: bool = False) -> None:
+        self.seed = seed
+        self.dt = control_period
+        self.keep_trace = keep_trace
+        self.peak, self.jib2, self.effort, self.total_reward = 0.0, 0.0, 0.0, 0.0
+        self.n = 0
+        self.trace = {"t": [], "sway": [], "distance": []} if keep_trace else {}
+
+    def step(self, action: np.ndarray, reward: float, sway: float, info: dict) -> None:
+        """One control period: the clipped ``action`` applied, the env's ``reward`` and
+        ``info``, the payload ``sway`` [m] after it."""
+        self.total_reward += float(reward)
+        self.n += 1
+        self.peak = max(self.peak, sway)
+        self.jib2 += float(info.get("jib_tip_deflection_m", 0.0)) ** 2
+        self.effort += float(action @ action) / 3.0
+        if self.keep_trace:
+            self.trace["t"].append(self.n * self.dt)
+            self.trace["sway"].append(sway)
+            self.trace["distance"].append(float(info.get("distance_m", 0.0)))
+
+    def result(self, success: bool, hold_time: float, residual: float) -> EpisodeResult:
+        """The episode's record; ``residual``: its residual sway [m]."""
+        n, dt = self.n, self.dt
+        # arrival: the step at which the final hold window began (it ends with the termination)
+        t_transport = n * dt - (hold_time - dt if success else 0.0)
+        return EpisodeResult(
+            seed=self.seed,
+            success=success,
+            transport_time_s=t_transport,
+            residual_sway_m=residual,
+            peak_sway_m=self.peak,
+            jib_tip_rms_m=math.sqrt(self.jib2 / max(n, 1)),
+            drive_effort=self.effort / max(n, 1),
+            steps=n,
+            trace=self.trace,
+            episode_return=self.total_reward,
+        )
 
 
 def summarize(policy: str, rng_name: str, results: list[EpisodeResult]) -> dict:

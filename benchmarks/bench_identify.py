@@ -1,10 +1,12 @@
-"""Benchmark of ``crane-env identify``: write and diagnose a virtual campaign.
+"""Benchmark of ``crane-env identify``: write and diagnose a realistic virtual campaign.
 
 Run: ``python -m benchmarks.bench_identify [N]`` from a source checkout; prints one
 JSON object (see README, "Benchmarks"): seconds to write an ``N``-experiment
-virtual campaign (default 24) with structural damping 0.02 and pendulum damping
-0.03 hidden, seconds to diagnose it from its files alone, the verdict and the
-effects named.
+realistic virtual campaign (default 24: the field plan of
+:func:`crane_env.sysid.virtual.hidden_effect_campaign`, 50 s records, noise and
+bias on every column, stiffnesses off the data sheet by up to 20 %) with a
+slewing-gear spring hidden, seconds to diagnose it from its files alone, the
+verdict, the effects named and the recovered gear stiffness against the true one.
 """
 
 from __future__ import annotations
@@ -15,29 +17,25 @@ import tempfile
 import time
 from pathlib import Path
 
-from crane_env.model.extensions import model_factory
 from crane_env.sysid.diagnosis import identify
-from crane_env.sysid.virtual import make_campaign
+from crane_env.sysid.virtual import hidden_effect_campaign
 
 
 def bench_identify(n_experiments: int = 24, seed: int = 0) -> dict:
-    """Seconds to write and to diagnose an ``n_experiments`` virtual campaign.
-
-    Hidden effects: structural damping 0.02 and pendulum damping 0.03.
-    """
+    """Seconds to write and to diagnose an ``n_experiments`` realistic campaign."""
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        make_campaign(Path(tmp) / "c", seed=seed, n_experiments=n_experiments,
-                      excitations=("emergency_stop", "free_decay", "maneuver", "lift_off"),
-                      model_factory=model_factory({"structural_damping": {"zeta_s": 0.02},
-                                                   "pendulum_damping": {"zeta_p": 0.03}}),
-                      slewing_speed=0.04)  # fmt: skip
+        vc, hidden = hidden_effect_campaign(Path(tmp) / "c", seed, ("slewing_compliance",),
+                                            n_experiments=n_experiments)  # fmt: skip
         t1 = time.perf_counter()
-        res = identify(Path(tmp) / "c")
+        res = identify(vc.path)
         t2 = time.perf_counter()
+    found = {f["effect"]: f["parameters"] for f in res.report["findings"]}
+    c_slew = found.get("slewing_compliance", {}).get("c_slew", {}).get("value")
     return {"n_experiments": n_experiments, "campaign_seconds": t1 - t0,
             "identify_seconds": t2 - t1, "verdict": res.report["verdict"],
-            "findings": [f["effect"] for f in res.report["findings"]]}  # fmt: skip
+            "findings": sorted(found), "c_slew": c_slew,
+            "c_slew_true": hidden["slewing_compliance"]["c_slew"]}  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -22,6 +22,16 @@ the figures go into the README (Benchmarks).
 * ``env``: Gymnasium env steps per second (one env, the vector env with
   N = 64), the bare physics over the same simulated time, the env's overhead
   relative to it, and ``Pendulum-v1`` as a reference line.
+* ``vector_speedup``: env steps per second of the vector env (N = 64, all
+  cores) over the single env's, measured side by side in this run
+  (:func:`benchmarks.bench_vector.bench_vector`, all its figures under ``vector_env``).
+* ``residual_train_steps_per_s`` and ``residual_train_steps_per_s_serial``:
+  residual PPO of the shipped transport settings end to end, the batch on all
+  cores and on one thread (:func:`benchmarks.bench_vector.bench_residual_train`,
+  details under ``residual_train``; ``train_steps=0``: not run, None).
+* ``lqr_reset_ms`` (and ``lqr_reset_ms_fd``): the LQR's reset,
+  ``benchmarks.bench_lqr.lqr_reset_ms`` (None with ``lqr_reset_note`` where that
+  function is missing).
 """
 
 from __future__ import annotations
@@ -94,8 +104,16 @@ def _start_time(cache_dir: str) -> float:
     return float(out.stdout.strip().splitlines()[-1])
 
 
-def run(quick: bool = False, starts: bool = True) -> dict:
-    """Run all benchmarks and return the figures (see module docstring)."""
+def run(
+    quick: bool = False, starts: bool = True, train_steps: int | None = None,
+    lqr_episodes: int | None = None,
+) -> dict:  # fmt: skip
+    """Run all benchmarks and return the figures (see module docstring).
+
+    ``train_steps``: transitions of each residual training run (default 2048, quick
+    128 on 2 envs; 0 skips it); ``lqr_episodes``: episodes of the LQR reset timing
+    (default 10, quick 2).
+    """
     model = CraneModel(operating_point=OperatingPoint(600.0, 150.0, 2.0))
     x0 = model.rest_state(x_tr=30.0, l=20.0)
     a = np.array([0.01, 0.1, 0.0])
@@ -187,6 +205,7 @@ def run(quick: bool = False, starts: bool = True) -> dict:
 
     res["modal_sweep"] = bench_sweep(100 if quick else 1000)
     res["env"] = run_env(n_steps=300 if quick else 2000, vec_steps=10 if quick else 60)
+    res.update(run_agents(quick, train_steps, lqr_episodes))
     if starts:
         with tempfile.TemporaryDirectory() as d:
             res["cold_start_s"] = _start_time(d)
@@ -194,9 +213,36 @@ def run(quick: bool = False, starts: bool = True) -> dict:
     return res
 
 
-def main(quick: bool = False, as_json: bool = True) -> int:
+def run_agents(
+    quick: bool = False, train_steps: int | None = None, lqr_episodes: int | None = None
+) -> dict:
+    """The vector env's speed-up, residual training and the LQR reset (module docstring)."""
+    from benchmarks import bench_lqr
+    from benchmarks.bench_vector import QUICK, bench_residual_train, bench_vector
+
+    vec = bench_vector(**(QUICK if quick else {}))
+    out: dict = {"vector_speedup": vec["vector_speedup"], "vector_env": vec}
+    steps = (128 if quick else 2048) if train_steps is None else int(train_steps)
+    if steps > 0:
+        out.update(bench_residual_train(steps, n_envs=2 if quick else None))
+    else:
+        out.update(residual_train_steps_per_s=None, residual_train_steps_per_s_serial=None)
+    lqr_reset_ms = getattr(bench_lqr, "lqr_reset_ms", None)
+    if lqr_reset_ms is None:
+        out.update(lqr_reset_ms=None, lqr_reset_ms_fd=None,
+                   lqr_reset_note="benchmarks.bench_lqr has no lqr_reset_ms")  # fmt: skip
+    else:
+        lqr = lqr_reset_ms(lqr_episodes or (2 if quick else 10))
+        out.update(lqr_reset_ms=lqr["lqr_reset_ms"], lqr_reset_ms_fd=lqr.get("lqr_reset_ms_fd"),
+                   lqr_reset=lqr)  # fmt: skip
+    return out
+
+
+def main(
+    quick: bool = False, as_json: bool = True, train_steps: int | None = None
+) -> int:  # fmt: skip
     """Run the benchmarks and print the figures (one JSON object with ``as_json``)."""
-    res = run(quick=quick)
+    res = run(quick=quick, train_steps=train_steps)
     if as_json:
         print(json.dumps(res, indent=2, allow_nan=False))
     else:

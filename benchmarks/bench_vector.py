@@ -1,6 +1,6 @@
 """Env steps per second of the vector env against the single env, for 1 and 2 threads.
 
-Run: ``python benchmarks/bench_vector.py [--quick]`` from a source checkout
+Run: ``python benchmarks/bench_vector.py [--quick] [--train]`` from a source checkout
 (``python -m benchmarks.bench_vector``); prints one JSON object:
 
 * ``single_env_steps_per_s``: ``gymnasium.make("crane_env/CraneTransport-v0")``,
@@ -17,6 +17,10 @@ Run: ``python benchmarks/bench_vector.py [--quick]`` from a source checkout
   :func:`kernels.integrate_batch`; ``observe_ms`` one
   :func:`kernels.observe_batch` (serial) of the 64 states.
 * ``amdahl``: the decomposition below, with the measured parts.
+
+:func:`bench_residual_train` (``--train``, and ``crane-env bench --json``) times
+the residual PPO of the shipped transport settings end to end, on all cores and
+on one thread (``residual_train_steps_per_s`` and ``..._serial``).
 
 All figures come from one process and one run; the measurements of the single
 env, the vector env at each thread count and the physics are interleaved in
@@ -236,14 +240,84 @@ def bench_vector(
     }
 
 
-def main(quick: bool = False) -> int:
-    """Run :func:`bench_vector` and print its figures as JSON."""
-    kw = {"n_steps": 20, "n_single": 200, "rounds": 1} if quick else {}
-    print(json.dumps(bench_vector(**kw), indent=2, allow_nan=False))
+#: ``bench_vector`` keyword arguments of a quick run.
+QUICK = {"n_steps": 20, "n_single": 200, "rounds": 1}
+
+
+def bench_residual_train(steps: int = 2048, n_envs: int | None = None, seed: int = 0) -> dict:
+    """Residual PPO on the LQR, end to end, with the batch on all cores and on one thread.
+
+    The shipped transport settings (``agents/hyperparams/ppo.yml``: residual block,
+    env kwargs, network, ``n_envs``, learning rate, epochs, minibatch, KL stop), as
+    :func:`agents.train.train` builds them (the vector env in the residual wrapper and
+    ``VecNormalize``, one torch thread, one BLAS thread), with ``n_steps`` shortened so
+    that the run is one rollout of ``steps`` transitions and one update. Timed:
+    ``model.learn`` (the first reset with its LQR designs, the rollout, the update),
+    first with the batch kernels on all cores (:func:`kernels.max_threads`), then
+    inside :func:`kernels.use_threads` ``(1)``; same seed, so the same episodes and
+    updates (the kernels give the same bits on any thread count). ``n_envs``
+    overrides the settings' (quick runs).
+    """
+    import torch
+    from stable_baselines3 import PPO
+
+    from agents.runs import command_threads, load_hyperparams
+    from agents.train import make_env
+
+    hp = load_hyperparams("ppo", ENV_ID)
+    n_envs = int(n_envs or hp.pop("n_envs"))
+    hp.pop("n_envs", None)
+    for key in ("n_timesteps", "eval_freq", "eval_episodes", "save_freq"):
+        hp.pop(key, None)
+    normalize, env_kwargs = hp.pop("normalize"), hp.pop("env_kwargs", None) or {}
+    residual, policy = hp.pop("residual"), hp.pop("policy", "MlpPolicy")
+    hp["n_steps"] = max(steps // n_envs, 1)
+    hp["batch_size"] = min(int(hp["batch_size"]), hp["n_steps"] * n_envs)
+    gamma = float(hp.get("gamma", 0.99))
+    threads = {"all": kernels.max_threads(), "serial": 1}
+    wall: dict[str, float] = {}
+    with command_threads():
+        torch.set_num_threads(1)
+        warm = make_env(ENV_ID, 1, seed, env_kwargs, normalize, residual=residual, gamma=gamma)
+        warm.reset()  # loads the kernels and torch before the timed runs
+        warm.step(np.zeros((1, 3), np.float32))
+        warm.close()
+        for name, t in threads.items():
+            venv = make_env(ENV_ID, n_envs, seed, env_kwargs, normalize, residual=residual,
+                            gamma=gamma)  # fmt: skip
+            model = PPO(policy, venv, seed=seed, device="cpu", verbose=0, **hp)
+            with kernels.use_threads(t):
+                wall[name] = _timed(lambda model=model: model.learn(total_timesteps=steps))
+            done = int(model.num_timesteps)
+            venv.close()
+    return {
+        "residual_train_steps_per_s": done / wall["all"],
+        "residual_train_steps_per_s_serial": done / wall["serial"],
+        "residual_train": {
+            "env_id": ENV_ID,
+            "residual": residual,
+            "steps": done,
+            "n_envs": n_envs,
+            "n_steps": hp["n_steps"],
+            "batch_size": hp["batch_size"],
+            "n_epochs": hp.get("n_epochs"),
+            "threads": threads,
+            "wall_s": wall,
+            "parallel_speedup": wall["serial"] / wall["all"],
+        },
+    }
+
+
+def main(quick: bool = False, train: bool = False) -> int:
+    """Run :func:`bench_vector` (and with ``train`` :func:`bench_residual_train`); print JSON."""
+    res = bench_vector(**(QUICK if quick else {}))
+    if train:
+        res.update(bench_residual_train(**({"steps": 128, "n_envs": 2} if quick else {})))
+    print(json.dumps(res, indent=2, allow_nan=False))
     return 0
 
 
 if __name__ == "__main__":
     if __package__ in (None, ""):  # run as a script: make the package `benchmarks` importable
         sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    sys.exit(main(quick="--quick" in sys.argv))
+    sys.exit(main(quick="--quick" in sys.argv, train="--train" in sys.argv))

@@ -8,6 +8,11 @@ is checked against the acceptance test
 (:func:`crane_env.sysid.diagnosis.diagnosis_failures`: the hidden effects named, the main
 parameter within 20 %, a positive held-out gain; ``none`` for no hidden effect).
 
+The survey runs on the ideal campaigns (``ideal=True``); ``--realistic`` runs it on
+the realistic field-sized ones (:func:`hidden_effect_campaign`'s default, the table of
+``docs/measured-data.md``), with the decoys of :mod:`crane_env.sysid.decoys` among the
+cases (``decoy:KIND``: the verdict must be ``unexplained`` with no cause named).
+
 Run (serially, one diagnosis at a time; 10-40 s each on the 2-core machine)::
 
     python benchmarks/identify_seeds.py --seeds 1-10 --out benchmarks/identify_seeds
@@ -28,25 +33,45 @@ import time
 from pathlib import Path
 
 from crane_env.model.extensions import available_extensions, get_extension
+from crane_env.sysid.decoys import DECOY_KINDS, decoy_campaign
 from crane_env.sysid.diagnosis import diagnosis_failures, identify
 from crane_env.sysid.virtual import hidden_effect_campaign
 from crane_env.util.atomic import atomic_write_text
 
 TWO = "structural_damping+pendulum_damping"
 DEFAULT_CASES = [*available_extensions(), "none", TWO]
+#: Cases of cranes with physics outside the library (realistic campaigns only).
+DECOY_CASES = [f"decoy:{k}" for k in DECOY_KINDS]
 
 
 def case_names(case: str) -> tuple[str, ...]:
-    """``"none"`` -> (), ``"a+b"`` -> ("a", "b")."""
-    return () if case == "none" else tuple(case.split("+"))
+    """``"none"`` -> (), ``"a+b"`` -> ("a", "b"); a decoy hides no extension."""
+    if case == "none" or case.startswith("decoy:"):
+        return ()
+    return tuple(case.split("+"))
 
 
-def run_case(case: str, seed: int) -> dict:
+def decoy_failures(report: dict) -> list[str]:
+    """A decoy must end ``unexplained`` with no cause named."""
+    named = [f["effect"] for f in report["findings"]]
+    if report["verdict"] == "unexplained" and not named:
+        return []
+    return [f"verdict {report['verdict']} naming {named} (want unexplained, none named)"]
+
+
+def run_case(case: str, seed: int, ideal: bool = True, n_experiments: int | None = None
+             ) -> dict:  # fmt: skip
     """Build the campaign of ``case`` and ``seed``, diagnose it, check it (one table row)."""
     names = case_names(case)
+    kw = {} if n_experiments is None else {"n_experiments": n_experiments}
     with tempfile.TemporaryDirectory(prefix="idseed-") as tmp:
         t0 = time.perf_counter()
-        vc, effects = hidden_effect_campaign(Path(tmp) / "c", seed, names)
+        if case.startswith("decoy:"):
+            vc, _ = decoy_campaign(Path(tmp) / "c", seed, case.split(":", 1)[1], **kw)
+            effects = {}
+        else:
+            vc, effects = hidden_effect_campaign(Path(tmp) / "c", seed, names, ideal=ideal,
+                                                 **kw)  # fmt: skip
         t1 = time.perf_counter()
         res = identify(vc.path)
         t2 = time.perf_counter()
@@ -72,7 +97,8 @@ def run_case(case: str, seed: int) -> dict:
                 "significant": c0["significant"], "reason": c0.get("reason"),
             }  # fmt: skip
         per[n] = d
-    fails = diagnosis_failures(rep, effects)
+    fails = decoy_failures(rep) if case.startswith("decoy:") else diagnosis_failures(rep,
+                                                                                      effects)
     ho = rep["base"]["held_out"]
     return {
         "case": case, "seed": seed, "ok": not fails, "failures": fails,
@@ -131,16 +157,24 @@ def parse_seeds(text: str) -> list[int]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cases", default=",".join(DEFAULT_CASES),
+    ap.add_argument("--cases", default=None,
                     help="comma-separated: extension names, 'none', or 'a+b' (default: "
                     "every extension, none, " + TWO + ")")  # fmt: skip
     ap.add_argument("--seeds", default="1-10", help="e.g. 1-10 or 1,3,5 (default 1-10)")
     ap.add_argument("--out", default="identify_seeds", metavar="STEM",
                     help="writes STEM.json and STEM.md (default ./identify_seeds)")
     ap.add_argument("--resume", action="store_true", help="keep the rows already in STEM.json")
+    ap.add_argument("--realistic", action="store_true",
+                    help="realistic field-sized campaigns instead of the ideal ones (the "
+                    "default cases then include the decoys)")  # fmt: skip
+    ap.add_argument("--n-experiments", type=int, default=None,
+                    help="experiments per realistic campaign (default 24)")
     args = ap.parse_args(argv)
-    cases = [c.strip() for c in args.cases.split(",") if c.strip()]
+    default = DEFAULT_CASES + (DECOY_CASES if args.realistic else [])
+    cases = [c.strip() for c in (args.cases or ",".join(default)).split(",") if c.strip()]
     for c in cases:
+        if c.startswith("decoy:") and c not in DECOY_CASES:
+            ap.error(f"unknown decoy {c!r}; known: {DECOY_CASES}")
         for n in case_names(c):
             get_extension(n)
     seeds = parse_seeds(args.seeds)
@@ -155,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
         for seed in seeds:
             if (case, seed) in done:
                 continue
-            r = run_case(case, seed)
+            r = run_case(case, seed, ideal=not args.realistic, n_experiments=args.n_experiments)
             rows.append(r)
             print(f"{case:40s} seed {seed:3d}: {'ok ' if r['ok'] else 'FAIL'} {r['verdict']:11s}"
                   f" {','.join(r['named']) or '-':30s} {r['identify_seconds']:5.1f} s  "

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -45,11 +46,12 @@ from agents.baselines.lqr_design import (
     interpolate,
     reduced_model,
 )
+from agents.baselines.planning import METHODS as PLAN_METHODS
 from agents.baselines.planning import PlannedReference, plan_reference
 from agents.baselines.shapers import SHAPERS, shape_profiles
 from agents.baselines.trapezoid import integrate_profile, stack_profiles, trapezoid_profiles
 from agents.policy import EpisodeContext
-from crane_env.modal.analysis import ModalResult
+from crane_env.modal.analysis import ModalResult, modal_analysis
 from crane_env.modal.energy import ModalEnergy
 from crane_env.model.coordinates import Q_NAMES, ROPE_ANGLES, ROPE_RATES
 from crane_env.model.simulation import CraneModel
@@ -87,6 +89,41 @@ SETTLED, TAIL_MAX = 1e-5, 60.0
 X_TR, ROPE = Q_NAMES.index("x_tr"), Q_NAMES.index("l")
 PHI_X, PHI_Y = range(ROPE_ANGLES.start, ROPE_ANGLES.stop)
 PHI_X_DOT, PHI_Y_DOT = range(ROPE_RATES.start, ROPE_RATES.stop)
+
+
+def filter_decay(
+    Phi: np.ndarray, C: np.ndarray, eta: np.ndarray, n_max: int, block: int = 32
+) -> np.ndarray:
+    """The free decay ``eta_j = Phi^j eta`` (j = 1, 2, ...) of an estimate until it has settled.
+
+    Stops at the first ``eta_j`` whose pendulum-mode rope angles and rates ``C
+    eta_j[:4]`` (``C`` (4, 4)) are all below :data:`SETTLED`, or after ``n_max`` steps;
+    nothing if ``eta`` has settled already. Returns the rows ``eta_1 ... eta_J`` (J,
+    len(eta)), computed ``block`` steps at a time from the stacked powers of ``Phi``.
+    """
+    m = len(eta)
+
+    def settled(E: np.ndarray) -> np.ndarray:
+        return np.abs(E[:, :4] @ C.T).max(axis=1) < SETTLED
+
+    if n_max <= 0 or settled(eta[None])[0]:
+        return np.empty((0, m))
+    powers = [Phi]
+    for _ in range(1, min(block, n_max)):
+        powers.append(Phi @ powers[-1])
+    P = np.stack(powers)
+    chunks = []
+    done = 0
+    while done < n_max:
+        E = (P @ eta)[: n_max - done]
+        ok = settled(E)
+        if ok.any():
+            chunks.append(E[: int(np.argmax(ok)) + 1])
+            break
+        chunks.append(E)
+        done += len(E)
+        eta = E[-1]
+    return np.vstack(chunks)
 
 
 class LQRPolicy:
@@ -133,6 +170,9 @@ class LQRPolicy:
         Cost of the observer modes' payload swing relative to the pendulum modes'
         (``docs/agents.md``); 0: estimated, not fed back (their gains zero), as in
         ``"LQR-linear"``.
+    plan_method
+        Iteration of the nonlinear plan (``method`` of
+        :func:`agents.baselines.planning.plan_reference`): ``"broyden"`` or ``"fd"``.
     name
         Policy name.
 
@@ -174,6 +214,7 @@ class LQRPolicy:
         nonlinear_reference: bool = True,
         observer_init: bool | None = None,
         observer_weight: float = 1.0,
+        plan_method: str = "broyden",
         name: str = "LQR",
     ) -> None:
         if reference_shaper is not None and reference_shaper not in SHAPERS:
@@ -184,6 +225,9 @@ class LQRPolicy:
         self.reference_shaper = reference_shaper
         self.modal_reference = bool(modal_reference)
         self.nonlinear_reference = bool(nonlinear_reference)
+        if plan_method not in PLAN_METHODS:
+            raise ValueError(f"plan_method must be one of {PLAN_METHODS}, got {plan_method!r}")
+        self.plan_method = plan_method
         self.accel_fraction = accel_fraction
         self.speed_fraction = speed_fraction
         self.sway_weight = float(sway_weight)
@@ -233,7 +277,13 @@ class LQRPolicy:
         return self._a_max
 
     def reset(self, context: EpisodeContext) -> None:
-        """Design the reference and the gain schedule of the episode."""
+        """Design the reference and the gain schedule of the episode.
+
+        The nonlinear plan (:func:`agents.baselines.planning.plan_reference`, its
+        simulations compiled and without the GIL) runs in a worker thread while the
+        schedule is designed: on two free cores the reset takes about the longer of
+        the two, not their sum (``benchmarks/bench_lqr.py``).
+        """
         self._a_max = np.asarray(context.a_max, float)
         self._T = T = context.control_period
         auto = context.task == "transport"
@@ -249,22 +299,37 @@ class LQRPolicy:
         nl = self.n_rope if ls[1] - ls[0] > 0.5 else 1
         self.nodes_x = np.linspace(xs[0], xs[1], nx)
         self.nodes_l = np.geomspace(ls[0], ls[1], nl)
-        self.schedule, self.spectral_radius, self.radial_observer = design_schedule(
-            model, self.nodes_x, self.nodes_l, T, self._a_max, self.settings
-        )
         profiles = trapezoid_profiles(context, self.accel_fraction, self.speed_fraction)
         if self.reference_shaper is not None:
             profiles, _ = shape_profiles(context, profiles, self.reference_shaper, "modal")
         table = stack_profiles(profiles)
         self.plan: PlannedReference | None = None
-        if self.nonlinear_reference and len(table):
-            self.plan = plan_reference(model, s, t, table, T, self._a_max, context.v_max)
+        analyses: dict = {}  # modal analyses keyed (x_tr, l): the target's, the nodes'
+        # the plan (compiled rollouts, without the GIL) runs in a worker thread while the
+        # schedule is designed; neither depends on the other
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            planning = None
+            if self.nonlinear_reference and len(table):
+                end = (float(t[1]), float(t[2]))
+                analyses[end] = modal_analysis(model, *end, check=False)
+                planning = pool.submit(plan_reference, model, s, t, table, T, self._a_max,
+                                       context.v_max, res=analyses[end],
+                                       method=self.plan_method)  # fmt: skip
+            self.schedule, self.spectral_radius, self.radial_observer = design_schedule(
+                model, self.nodes_x, self.nodes_l, T, self._a_max, self.settings, analyses
+            )
+            if planning is not None:
+                self.plan = planning.result()
+        if self.plan is not None:
             if self.plan.ok:
                 table = self.plan.table
             else:
                 warnings.warn(f"{self.name}: linear reference used, the nonlinear plan failed "
                               f"({self.plan.reason})", stacklevel=2)  # fmt: skip
-        pos, vel = integrate_profile(table, s, T)
+        if self.plan is not None and self.plan.ok:
+            pos, vel = self.plan.positions, self.plan.speeds
+        else:
+            pos, vel = integrate_profile(table, s, T)
         err = pos - t
         err[:, 0] = (err[:, 0] + np.pi) % (2.0 * np.pi) - np.pi
         self.ref_acc = table
@@ -327,27 +392,28 @@ class LQRPolicy:
         reference at rest) is zero.
         """
         n = len(table)
-        eta = np.zeros(self.schedule["Ao"].shape[-1])
-        out = []
+        d = self.scheduled(states[:, X_TR], states[:, ROPE])  # (n + 1, ...) per matrix
+        y = np.column_stack([states[:, PHI_X] - d["phi0"][:, 0], states[:, PHI_X_DOT],
+                             states[:, PHI_Y] - d["phi0"][:, 1], states[:, PHI_Y_DOT]])  # fmt: skip
+        m2 = d["Ao"].shape[-1]
+        # measurement update eta + L (y - C eta) = (I - L C) eta + L y, time update Ao eta + Bo a
+        Pe = np.eye(m2) - d["L"] @ d["C"]
+        Ly = np.einsum("kij,kj->ki", d["L"], y)
+        forced = np.einsum("kij,kj->ki", d["Bo"][:n], table)
+        out = np.empty((n + 1, m2))
+        eta = np.zeros(m2)
         for k in range(n + 1):
-            x = states[k]
-            d = self.scheduled(x[X_TR], x[ROPE])
-            y = np.array([x[PHI_X] - d["phi0"][0], x[PHI_X_DOT],
-                          x[PHI_Y] - d["phi0"][1], x[PHI_Y_DOT]])  # fmt: skip
-            eta = eta + d["L"] @ (y - d["C"] @ eta)
-            out.append(eta)
+            eta = Pe[k] @ eta + Ly[k]
+            out[k] = eta
             if k < n:
-                eta = d["Ao"] @ eta + d["Bo"] @ table[k]
+                eta = d["Ao"][k] @ eta + forced[k]
         # past the reference: the crane at rest on its target (y = 0; the plan left its
         # pendulum modes at rest), the estimate decays by the filter's own dynamics
-        Pe = (np.eye(len(eta)) - d["L"] @ d["C"]) @ d["Ao"]
-        for _ in range(round(TAIL_MAX / self._T)):
-            if np.abs(d["C"][:, :4] @ eta[:4]).max() < SETTLED:
-                break
-            eta = Pe @ eta
-            out.append(eta)
-        out[-1] = np.zeros_like(eta)
-        return np.array(out)
+        # eta_j = (Pe Ao)^j eta, in blocks of powers, until settled
+        tail = filter_decay(Pe[n] @ d["Ao"][n], d["C"][n][:, :4], eta, round(TAIL_MAX / self._T))
+        out = np.vstack([out, tail])
+        out[-1] = 0.0
+        return out
 
     # ------------------------------------------------------------------- act
     def scheduled(

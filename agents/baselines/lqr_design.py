@@ -210,10 +210,9 @@ def cell(nodes: np.ndarray, v: float | np.ndarray) -> tuple:
     if len(nodes) == 1:
         z = np.zeros(v.shape, int)
         return z, z, np.zeros(v.shape)
-    i = np.empty(v.shape, int)
-    t = np.empty(v.shape)
-    for k, vk in np.ndenumerate(v):
-        i[k], t[k] = grid_cell(nodes, float(vk))
+    # grid_cell elementwise
+    i = np.clip(np.searchsorted(nodes, v) - 1, 0, len(nodes) - 2)
+    t = np.clip((v - nodes[i]) / (nodes[i + 1] - nodes[i]), 0.0, 1.0)
     return i, i + 1, t
 
 
@@ -260,6 +259,59 @@ def weights(
     return Q, R
 
 
+def solve_dare(
+    A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
+    tol: float = 1e-13, max_iter: int = 60,
+) -> np.ndarray:  # fmt: skip
+    """Stabilising solutions ``X`` of stacked discrete algebraic Riccati equations.
+
+    .. math:: X = A^T X A - A^T X B (R + B^T X B)^{-1} B^T X A + Q
+
+    (the equation of :func:`scipy.linalg.solve_discrete_are`) for each of the
+    stacked ``A`` (N, n, n), ``B`` (N, n, m), ``Q`` (N, n, n), ``R`` (N, m, m), in the
+    form ``X = Q + A^T X (I + G X)^-1 A`` with ``G = B R^-1 B^T``, by the
+    structure-preserving doubling algorithm (SDA; reviewed by F. Poloni, "Iterative
+    and doubling algorithms for Riccati-type matrix equations", arXiv:2005.08903):
+    from ``A_0 = A``, ``G_0 = G``, ``H_0 = Q``,
+
+    .. math:: W_k = I + G_k H_k, \\quad A_{k+1} = A_k W_k^{-1} A_k, \\quad
+       G_{k+1} = G_k + A_k W_k^{-1} G_k A_k^T, \\quad
+       H_{k+1} = H_k + A_k^T H_k W_k^{-1} A_k,
+
+    ``H_k -> X`` with an error falling like ``rho^(2^k)`` (``rho`` the spectral radius
+    of the closed loop; 13-20 steps for the LQR's designs). All N equations step
+    together, a few batched solves and products per step, until each one's ``H``
+    changes by at most ``tol`` of its largest entry; one not converged in
+    ``max_iter`` steps is solved by :func:`scipy.linalg.solve_discrete_are`.
+    """
+    A0 = np.asarray(A, dtype=float)
+    A = A0.copy()
+    B = np.asarray(B, dtype=float)
+    Q = np.asarray(Q, dtype=float)
+    R = np.asarray(R, dtype=float)
+    n = A.shape[-1]
+    Bt = np.swapaxes(B, -1, -2)
+    G = B @ np.linalg.solve(R, Bt)
+    H = Q.copy()
+    eye = np.eye(n)
+    done = np.zeros(len(A), bool)
+    for _ in range(max_iter):
+        S = np.linalg.solve(eye + G @ H, np.concatenate([A, G], axis=-1))
+        At = np.swapaxes(A, -1, -2)
+        H_new = H + At @ H @ S[..., :n]
+        G = G + A @ S[..., n:] @ At
+        A = A @ S[..., :n]
+        H_new = 0.5 * (H_new + np.swapaxes(H_new, -1, -2))
+        G = 0.5 * (G + np.swapaxes(G, -1, -2))
+        done = np.abs(H_new - H).max(axis=(1, 2)) <= tol * np.abs(H_new).max(axis=(1, 2))
+        H = H_new
+        if done.all():
+            return H
+    for i in np.flatnonzero(~done):
+        H[i] = sla.solve_discrete_are(A0[i], B[i], Q[i], R[i])
+    return H
+
+
 def design(
     model: CraneModel, x_tr: float, l: float, T: float, a_max: np.ndarray,
     settings: DesignSettings, reference: dict[str, np.ndarray] | None = None,
@@ -271,7 +323,8 @@ def design(
     action's scale), ``settings`` the weights and noise levels, ``T`` the
     control period [s]; ``reference`` and ``radial`` as for
     :func:`reduced_model`; ``res``: the point's ``modal_analysis(model, x_tr,
-    l, check=False)`` if already computed.
+    l, check=False)`` if already computed. The Riccati equations are solved by
+    :func:`solve_dare` (:func:`design_schedule` solves all nodes' together).
 
     Returns
     -------
@@ -285,11 +338,26 @@ def design(
         controlled part (drives and pendulum modes, and the observer modes with
         ``observer_weight``) under state feedback on the design model.
     """
+    return solve_designs([design_problem(model, x_tr, l, T, a_max, settings, reference,
+                                         radial, res)])[0]  # fmt: skip
+
+
+def design_problem(
+    model: CraneModel, x_tr: float, l: float, T: float, a_max: np.ndarray,
+    settings: DesignSettings, reference: dict[str, np.ndarray] | None = None,
+    radial: bool = True, res: ModalResult | None = None,
+) -> dict:  # fmt: skip
+    """:func:`design` up to its Riccati equations (arguments as there).
+
+    Returns the continuous reduced model ``A``, ``B`` (:func:`reduced_model`) and the
+    control period ``T`` [s], the LQR weights ``Q``, ``R`` and the slice ``c`` of the
+    state they control, the observer's ``C``, its noise covariances ``W`` (process)
+    and ``V`` (measurement), ``phi0`` and ``shapes``; :func:`solve_designs` finishes it.
+    """
     A, B, phi_hat, phi0, shapes = reduced_model(
         model, x_tr, l, settings.observer_modes, reference, radial, res
     )
     m = len(phi_hat)
-    Ad, Bd = discretise(A, B, T)
     L = l + model.op.sling_length if model.op.payload_mass > 0 else l
     Q, R = weights(settings, a_max, x_tr, m)
     w_p = math.sqrt(model.params.g / L)
@@ -319,13 +387,8 @@ def design(
             Q[i, i] = cj**2
             Q[i + 1, i + 1] = cj**2 / max(w2[j], 1e-6)
         c = slice(0, 6 + 2 * m)
-    P = sla.solve_discrete_are(Ad[c, c], Bd[c], Q[c, c], R)
-    K = np.zeros((3, 6 + 2 * m))
-    K[:, c] = np.linalg.solve(R + Bd[c].T @ P @ Bd[c], Bd[c].T @ P @ Ad[c, c])
-    eig = np.linalg.eigvals(Ad[c, c] - Bd[c] @ K[:, c])
     # steady-state Kalman filter of the modes (drives are measured exactly);
     # measured [phi_x - phi0_x, phi_x_dot, phi_y - phi0_y, phi_y_dot]
-    Ao, Bo = Ad[6:, 6:], Bd[6:]
     C = np.zeros((4, 2 * m))
     C[0, 0::2] = C[1, 1::2] = phi_hat[:, 0]
     C[2, 0::2] = C[3, 1::2] = phi_hat[:, 1]
@@ -333,45 +396,96 @@ def design(
     s_acc = settings.process_noise / main
     W = np.diag(np.ravel(np.column_stack([(0.5 * T**2 * s_acc) ** 2, (T * s_acc) ** 2])))
     V = np.diag(np.array([settings.angle_noise, settings.rate_noise] * 2) ** 2)
-    S = sla.solve_discrete_are(Ao.T, C.T, W, V)
-    Lk = S @ C.T @ np.linalg.inv(C @ S @ C.T + V)
-    return {"K": K, "L": Lk, "Ao": Ao, "Bo": Bo, "C": C, "phi0": phi0,
-            "Ad": Ad, "Bd": Bd, "eig": eig, "shapes": shapes}  # fmt: skip
+    return {"A": A, "B": B, "T": T, "Q": Q, "R": R, "c": c, "C": C, "W": W, "V": V,
+            "phi0": phi0, "shapes": shapes}  # fmt: skip
+
+
+def solve_designs(problems: list[dict]) -> list[dict]:
+    """Finish :func:`design_problem` results: the discrete model ``Ad``, ``Bd``
+    (:func:`discretise`) and its modal part ``Ao = Ad[6:, 6:]``, ``Bo = Bd[6:]``, the
+    LQR gain ``K`` and the closed-loop eigenvalues ``eig`` (discrete LQR on ``Ad[c,
+    c]``, ``Bd[c]``), the steady-state Kalman gain ``L`` of the observer (``Ao``,
+    ``C``, ``W``, ``V``); the problems of one size and control period together (one
+    matrix exponential and one :func:`solve_dare` call per equation for all). Returns
+    the dicts of :func:`design`, in order."""
+    out: list[dict] = [{} for _ in problems]
+    groups: dict[tuple, list[int]] = {}
+    for i, p in enumerate(problems):
+        groups.setdefault((p["A"].shape, p["c"].stop, p["T"]), []).append(i)
+    for idx in groups.values():
+        c = problems[idx[0]]["c"]
+        Ad_all, Bd_all = discretise(np.stack([problems[i]["A"] for i in idx]),
+                                    np.stack([problems[i]["B"] for i in idx]),
+                                    problems[idx[0]]["T"])  # fmt: skip
+        Ad, Bd = Ad_all[:, c, c], Bd_all[:, c]
+        Q = np.stack([problems[i]["Q"][c, c] for i in idx])
+        R = np.stack([problems[i]["R"] for i in idx])
+        P = solve_dare(Ad, Bd, Q, R)
+        BtP = np.swapaxes(Bd, -1, -2) @ P
+        Kc = np.linalg.solve(R + BtP @ Bd, BtP @ Ad)
+        eig = np.linalg.eigvals(Ad - Bd @ Kc)
+        Ao, Bo = Ad_all[:, 6:, 6:], Bd_all[:, 6:]
+        C = np.stack([problems[i]["C"] for i in idx])
+        V = np.stack([problems[i]["V"] for i in idx])
+        W = np.stack([problems[i]["W"] for i in idx])
+        Ct = np.swapaxes(C, -1, -2)
+        S = solve_dare(np.swapaxes(Ao, -1, -2), Ct, W, V)
+        Lk = S @ Ct @ np.linalg.inv(C @ S @ Ct + V)
+        for j, i in enumerate(idx):
+            p = problems[i]
+            K = np.zeros((3, p["A"].shape[0]))
+            K[:, c] = Kc[j]
+            out[i] = {"K": K, "L": Lk[j], "Ao": Ao[j], "Bo": Bo[j], "C": p["C"],
+                      "phi0": p["phi0"], "Ad": Ad_all[j], "Bd": Bd_all[j], "eig": eig[j],
+                      "shapes": p["shapes"]}  # fmt: skip
+    return out
 
 
 def design_schedule(
     model: CraneModel, nodes_x: np.ndarray, nodes_l: np.ndarray, T: float,
-    a_max: np.ndarray, settings: DesignSettings,
+    a_max: np.ndarray, settings: DesignSettings, analyses: dict | None = None,
 ) -> tuple[dict[str, np.ndarray], np.ndarray, bool]:  # fmt: skip
     """Designs at every node of the trolley x rope grid ``nodes_x`` x ``nodes_l`` [m].
 
     One modal analysis per node, shared by the radial check
     (:func:`radial_separated`) and the designs; every node's modal basis is
     aligned with the first node's (:func:`reduced_model`), so that the gains
-    interpolate. Returns the schedule (per key of :data:`SCHEDULE_KEYS` an array
-    (n_x, n_l, ...)), the spectral radius (n_x, n_l) of each node's design under
-    state feedback, and whether the radial observer mode is carried.
+    interpolate; the Riccati equations of all nodes are solved together
+    (:func:`solve_designs`). ``analyses``: a dict of modal analyses keyed ``(x,
+    l)``, used where it has a node's and given the others. Returns the schedule (per key of
+    :data:`SCHEDULE_KEYS` an array (n_x, n_l, ...)), the spectral radius (n_x, n_l)
+    of each node's design under state feedback, and whether the radial observer
+    mode is carried.
     """
-    res = {(float(x), float(l)): modal_analysis(model, float(x), float(l), check=False)
-           for x in nodes_x for l in nodes_l}  # fmt: skip
+    res = {} if analyses is None else analyses
+    for x in nodes_x:
+        for l in nodes_l:
+            if (float(x), float(l)) not in res:
+                res[float(x), float(l)] = modal_analysis(model, float(x), float(l), check=False)
     radial = settings.observer_modes and radial_separated(model, nodes_x, nodes_l, res)
     x0, l0 = float(nodes_x[0]), float(nodes_l[0])
-    first = design(model, x0, l0, T, a_max, settings, None, radial, res[x0, l0])
-    designs = [[first if (i, j) == (0, 0) else
-                design(model, x, l, T, a_max, settings, first["shapes"], radial,
-                       res[float(x), float(l)])
-                for j, l in enumerate(nodes_l)]
-               for i, x in enumerate(nodes_x)]  # fmt: skip
+    first = design_problem(model, x0, l0, T, a_max, settings, None, radial, res[x0, l0])
+    problems = [first if (i, j) == (0, 0) else
+                design_problem(model, x, l, T, a_max, settings, first["shapes"], radial,
+                               res[float(x), float(l)])
+                for i, x in enumerate(nodes_x) for j, l in enumerate(nodes_l)]  # fmt: skip
+    solved = solve_designs(problems)
+    nl = len(nodes_l)
+    designs = [solved[i * nl : (i + 1) * nl] for i in range(len(nodes_x))]
     schedule = {k: np.array([[d[k] for d in row] for row in designs]) for k in SCHEDULE_KEYS}
     spectral_radius = np.array([[np.max(np.abs(d["eig"])) for d in row] for row in designs])
     return schedule, spectral_radius, radial
 
 
 def discretise(A: np.ndarray, B: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray]:
-    """Zero-order-hold discretisation at the control period ``T`` [s]."""
-    n, m = B.shape
-    E = sla.expm(np.block([[A, B], [np.zeros((m, n + m))]]) * T)
-    return E[:n, :n], E[:n, n:]
+    """Zero-order-hold discretisation at the control period ``T`` [s] of ``A`` (..., n, n),
+    ``B`` (..., n, m), stacked alike (one matrix exponential call for the stack)."""
+    n, m = B.shape[-2:]
+    Z = np.zeros(A.shape[:-2] + (n + m, n + m))
+    Z[..., :n, :n] = A
+    Z[..., :n, n:] = B
+    E = sla.expm(Z * T)
+    return E[..., :n, :n], E[..., :n, n:]
 
 
 def closed_loop(

@@ -23,13 +23,38 @@ neither the drives' final speeds nor their final positions (exactly, for the
 zero-order hold), and chooses the four ``c`` such that both pendulum modes of
 the linearisation at the target, eq. (39), are at rest when the reference
 ends: ``(eta_k, deta_k) = (0, 0)`` for the lowest slewing and radial pendulum
-mode, mass-normalised, relative to the position of rest (38). The
-coefficients solve this by a chord (simplified Newton) iteration with a
-finite-difference Jacobian, all on the nonlinear model. Within the
-randomisation ranges it converges by about two orders of magnitude per
-iteration (1-2 iterations on the validation episodes); far outside them
-(e.g. hoisting 28 -> 2 m) convergence slows to a few times per iteration and
-the plan may fail its tolerance, and the LQR then keeps the linear reference.
+mode, mass-normalised, relative to the position of rest (38).
+
+The four equations ``e(c) = 0`` are solved by Broyden's method (``method=
+"broyden"``, the default), on the nonlinear design model integrated with RK4
+at the step that keeps its stiffest mode (the jib's slewing bending, 116-119
+rad/s on the training and held-out ranges) at ``omega dt <= OMEGA_DT = 2.5``,
+inside RK4's stability limit ``2 sqrt 2`` on the imaginary axis: 5 steps of
+4 stages per 0.1 s control period against the env's 10 DOP853 steps of 12, a
+sixth of the cost, with the same end swing to 0.0003 mm (training seeds
+3000-3011, NL_MOVE of the tests). The first Jacobian is the finite-difference
+one of a reduced model: the same crane with the jib's slewing bending
+(``q_v1, q_v2``) held at rest, whose stiffest mode (15-16 rad/s) allows one
+RK4 step per control period, a fifth of the cost of a simulation of the
+model; its Jacobian is within 2-5 % of the model's. Its reference and the
+four perturbations run in one compiled call (:func:`rollout_tables`), then
+one secant step on the reduced model, then the iteration goes on on the model,
+each step one simulation of the corrected reference and Broyden's rank-one
+update of the Jacobian. On training seeds 3000-3019 the swing is 0.2-3.8 mm
+after the first simulation of the model (the reduced model's own swing) and
+0.001-0.06 mm after the second (18 episodes; 0.01 mm after a third in 2):
+about 3.2 simulations of the model in all. The LQR's scheduled linear modal
+model gives no usable Jacobian: it misses the Coriolis coupling of the two
+pendulum modes while slewing and is 30-80 % off on slewing moves.
+
+``method="fd"`` is the chord (simplified Newton) iteration with the
+finite-difference Jacobian of the model itself, all on the model's own
+integrator (DOP853 at ``model.dt``): about two orders of magnitude per
+iteration, 1-2 iterations, 7 simulations of the reference (4 + 1 in one
+batch). Far outside the randomisation ranges convergence slows (a half-turn
+slew with the trolley 38 -> 3 m: 4 iterations of Broyden's; the chord
+iteration misses the tolerance in 6) and the plan may fail its tolerance;
+the LQR then keeps the linear reference.
 """
 
 from __future__ import annotations
@@ -39,15 +64,25 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agents.baselines.rollout import rollouts
 from agents.baselines.trapezoid import integrate_profile
 from crane_env.modal.analysis import ModalResult, modal_analysis
-from crane_env.model.coordinates import QA, QM, QM_DOT, ROPE_ANGLES
+from crane_env.model.coordinates import Q_M_NAMES, QA, QM, QM_DOT, ROPE_ANGLES
 from crane_env.model.kernels import OK
 from crane_env.model.simulation import BatchModel, CraneModel
+from crane_env.model.tableaux import TABLEAUX
 
 #: Amplitude of each basis function as a share of its drive's acceleration limit: the
 #: finite-difference step of the Jacobian and the unit of the coefficients ``c``
 BASIS_SCALE = 0.05
+#: Iterations of :func:`plan_reference`
+METHODS = ("broyden", "fd")
+#: ``omega dt`` [-] of the stiffest mode at the planner's RK4 step (stability limit 2 sqrt 2)
+OMEGA_DT = 2.5
+#: DOFs held at rest in the reduced model of the first Jacobian: the jib's slewing bending
+REDUCED_HELD = ("q_v1", "q_v2")
+SIMULATION_FAILED = "the design model's simulation failed"
+SINGULAR = "singular Jacobian of the end swing"
 
 
 @dataclass
@@ -64,12 +99,17 @@ class PlannedReference:
         at the control instants (None if the plan failed).
     swing
         Payload swing [m] the pendulum modes leave at the reference's end, before
-        and after planning (:func:`pendulum_swing`).
+        and after planning (:func:`pendulum_swing`); before planning on the
+        reduced model with ``method="broyden"`` (module docstring).
     coefficients
         (4,) ``c`` of the correction, in units of :data:`BASIS_SCALE` times the
         acceleration limit (slewing cos, sin, trolley cos, sin).
     iterations
-        Chord iterations done.
+        Iterations done: simulations of the model along a corrected reference (the
+        reduced model's not counted).
+    positions, speeds
+        (n + 1, 3) drive positions [rad, m, m] and speeds [rad/s, m/s, m/s] of
+        ``table`` at the control instants (None if the plan failed).
     ok
         Whether the plan is used; if not, ``reason`` says why and ``table`` is the
         input table unchanged.
@@ -84,6 +124,8 @@ class PlannedReference:
     iterations: int
     ok: bool
     reason: str = ""
+    positions: np.ndarray | None = None
+    speeds: np.ndarray | None = None
 
 
 def simulate_table(
@@ -148,6 +190,143 @@ def correction_basis(res: ModalResult, n: int, T: float, a_max: np.ndarray) -> n
     return basis
 
 
+def rk4_substeps(
+    model: CraneModel, res: ModalResult, T: float, held: np.ndarray | None = None
+) -> int:
+    """RK4 steps per control period ``T`` [s] that keep the stiffest mode of ``model``'s
+    linearisation ``res`` at ``omega dt <= OMEGA_DT``, with the DOFs ``held`` (bool, n_m)
+    held at rest besides the model's frozen ones."""
+    free = ~(model.frozen if held is None else (model.frozen | held))
+    K = res.linear.K[np.ix_(free, free)]
+    M = res.linear.M[np.ix_(free, free)]
+    w_max = math.sqrt(max(float(np.max(np.linalg.eigvals(np.linalg.solve(M, K)).real)), 0.0))
+    return max(1, math.ceil(T * w_max / OMEGA_DT))
+
+
+def rollout_tables(
+    model: CraneModel, x0: np.ndarray, tables: np.ndarray, T: float,
+    held: np.ndarray, n_sub: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """States of ``model`` driven by each of ``tables`` from ``x0``, integrated with RK4.
+
+    ``tables`` (N, n, 3) accelerations held over each control period ``T`` [s];
+    rollout ``i`` holds the DOFs ``held[i]`` (bool, n_m) at their values in ``x0``,
+    besides the model's frozen ones, and takes ``n_sub[i]`` steps per period
+    (:func:`agents.baselines.rollout.rollouts`, one compiled call). Returns the states
+    (N, n + 1, n_x) at the control instants and the integrator status (N,) (0: ok).
+    """
+    tables = np.ascontiguousarray(tables, dtype=np.float64)
+    N, n = tables.shape[:2]
+    frozen = np.ascontiguousarray(np.asarray(held, bool) | model.frozen)
+    n_sub = np.asarray(n_sub, np.int64)
+    out = np.empty((N, n + 1, model.n_x))
+    status = np.zeros(N, np.int64)
+    tab_a, tab_b, _ = TABLEAUX["rk4"]
+    rollouts(model.variant_index, np.asarray(x0, np.float64), tables, model.p, model.D, frozen,
+             model.lim, T / n_sub, n_sub, tab_a, tab_b, out, status)  # fmt: skip
+    return out, status
+
+
+def _swing_meter(res: ModalResult, model: CraneModel):
+    """``x -> (pendulum_state(res, x), its pendulum_swing)``, the modes' projection and
+    gains computed once."""
+    k = _pendulum_modes(res)
+    P = res.linear.M @ res.shapes[:, k]
+    q0 = res.x0[QM]
+    gain = np.abs(res.shapes[ROPE_ANGLES, k]).max(axis=0) * (res.x0[QA][2] + model.op.sling_length)
+    w = res.omega[k]
+
+    def measure(x: np.ndarray) -> tuple[np.ndarray, float]:
+        e = np.concatenate([(x[QM] - q0) @ P, x[QM_DOT] @ P])
+        return e, float(np.sqrt(np.sum((gain * np.hypot(e[0:2], e[2:4] / w)) ** 2)))
+
+    return measure
+
+
+def _singular(J: np.ndarray) -> bool:
+    return not np.isfinite(J).all() or np.linalg.cond(J) > 1e10
+
+
+def _chord_fd(model, res, x0, table, basis, T, tol, max_iter) -> tuple:
+    """``method="fd"`` of :func:`plan_reference`: ``(planned, states, swing0, swing, c,
+    iterations, reason)``, ``reason`` empty unless it failed (``planned``, ``states``
+    None)."""
+    measure = _swing_meter(res, model)
+    X, status = simulate_table(model, x0, np.concatenate([table[None], table[None] + basis]), T)
+    if np.any(status != OK):
+        return None, None, math.nan, math.nan, np.zeros(4), 0, SIMULATION_FAILED
+    e, swing = measure(X[0, -1])
+    J = np.column_stack([measure(X[1 + i, -1])[0] - e for i in range(4)])
+    if _singular(J):
+        return None, None, math.nan, math.nan, np.zeros(4), 0, SINGULAR
+    swing0, c, states, it, planned = swing, np.zeros(4), X[0], 0, table
+    while not swing <= tol and it < max_iter:  # (a NaN swing does not count as converged)
+        c = c - np.linalg.solve(J, e)
+        planned = table + np.tensordot(c, basis, axes=1)
+        Xi, status = simulate_table(model, x0, planned[None], T)
+        it += 1
+        if status[0] != OK:
+            return None, None, swing0, math.nan, c, it, SIMULATION_FAILED
+        states = Xi[0]
+        e, swing = measure(states[-1])
+    return planned, states, swing0, swing, c, it, ""
+
+
+def _broyden(model, res, x0, table, basis, T, tol, max_iter) -> tuple:
+    """``method="broyden"`` of :func:`plan_reference` (module docstring), results as
+    :func:`_chord_fd`'s; ``swing0`` is the reduced model's."""
+    held = np.zeros(model.n_m, bool)
+    held[[Q_M_NAMES.index(q) for q in REDUCED_HELD]] = True
+    n_red = rk4_substeps(model, res, T, held)
+    n_full = rk4_substeps(model, res, T)
+    nothing_held = np.zeros((1, model.n_m), bool)
+    measure = _swing_meter(res, model)
+
+    def reduced(tables: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return rollout_tables(model, x0, tables, T, np.tile(held, (len(tables), 1)),
+                              np.full(len(tables), n_red))  # fmt: skip
+
+    def update(J: np.ndarray, step: np.ndarray, de: np.ndarray) -> np.ndarray:
+        return J + np.outer(de - J @ step, step) / (step @ step)  # Broyden: J step = de
+
+    X, status = reduced(np.concatenate([table[None], table[None] + basis]))
+    if np.any(status != OK):
+        return None, None, math.nan, math.nan, np.zeros(4), 0, SIMULATION_FAILED
+    e, swing0 = measure(X[0, -1])
+    J = np.column_stack([measure(X[1 + i, -1])[0] - e for i in range(4)])
+    if _singular(J):
+        return None, None, swing0, math.nan, np.zeros(4), 0, SINGULAR
+    # one secant step on the reduced model, then on the model itself
+    step = -np.linalg.solve(J, e)
+    Xr, status = reduced((table + np.tensordot(step, basis, axes=1))[None])
+    if status[0] != OK:
+        return None, None, swing0, math.nan, step, 0, SIMULATION_FAILED
+    e_red = measure(Xr[0, -1])[0]
+    J = update(J, step, e_red - e)
+    if _singular(J):
+        return None, None, swing0, math.nan, step, 0, SINGULAR
+    c = step - np.linalg.solve(J, e_red)
+    swing, it, e, states, planned = math.nan, 0, None, None, table
+    while not swing <= tol and it < max_iter:  # (a NaN swing does not count as converged)
+        if e is not None:
+            if _singular(J):
+                return None, None, swing0, swing, c, it, SINGULAR
+            step = -np.linalg.solve(J, e)
+            c = c + step
+        planned = table + np.tensordot(c, basis, axes=1)
+        Xi, status = rollout_tables(model, x0, planned[None], T, nothing_held,
+                                    np.array([n_full]))  # fmt: skip
+        it += 1
+        if status[0] != OK:
+            return None, None, swing0, math.nan, c, it, SIMULATION_FAILED
+        states = Xi[0]
+        e_new, swing = measure(states[-1])
+        if e is not None:
+            J = update(J, step, e_new - e)
+        e = e_new
+    return planned, states, swing0, swing, c, it, ""
+
+
 def plan_reference(
     model: CraneModel,
     start: np.ndarray,
@@ -159,6 +338,7 @@ def plan_reference(
     tol: float = 1e-4,
     max_iter: int = 6,
     res: ModalResult | None = None,
+    method: str = "broyden",
 ) -> PlannedReference:
     """Correct a reference ``table`` so that the nominal nonlinear crane ends it without swing.
 
@@ -178,9 +358,14 @@ def plan_reference(
     tol
         Payload swing [m] (:func:`pendulum_swing`) at which the iteration stops.
     max_iter
-        Chord iterations at most.
+        Iterations at most (:attr:`PlannedReference.iterations`).
     res
         ``modal_analysis(model, target[1], target[2], check=False)`` if already computed.
+    method
+        ``"broyden"``: Broyden's iteration on the model integrated with RK4, from the
+        Jacobian of the reduced model (module docstring); ``"fd"``: the chord
+        iteration with the finite-difference Jacobian, both on the model's own
+        integrator (``model.dt``, ``model.method``).
 
     Returns
     -------
@@ -192,11 +377,14 @@ def plan_reference(
         drive limits clip its motion (more than 1e-6 rad or m from the planned
         drive positions and speeds).
     """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     table = np.asarray(table, dtype=np.float64)
     n = len(table)
     a_max, v_max = np.asarray(a_max, float), np.asarray(v_max, float)
     if res is None:
         res = modal_analysis(model, float(target[1]), float(target[2]), check=False)
+
     zero = np.zeros(4)
 
     def failed(reason: str, swing=(math.nan, math.nan), it=0, c=zero) -> PlannedReference:
@@ -207,28 +395,12 @@ def plan_reference(
         return failed(f"reference of {n * T:.1f} s is shorter than a pendulum period")
     x0 = model.rest_state(gamma=float(start[0]), x_tr=float(start[1]), l=float(start[2]))
     basis = correction_basis(res, n, T, a_max)
-    X, status = simulate_table(model, x0, np.concatenate([table[None], table[None] + basis]), T)
-    if np.any(status != OK):
-        return failed("the design model's simulation failed")
-    e = pendulum_state(res, X[0, -1])
-    J = np.column_stack([pendulum_state(res, X[1 + i, -1]) - e for i in range(4)])
-    if not np.isfinite(J).all() or np.linalg.cond(J) > 1e10:
-        return failed("singular Jacobian of the end swing")
-    swing0 = swing = pendulum_swing(res, model, e)
-    c = np.zeros(4)
-    states = X[0]
-    it = 0
-    planned = table
-    while not swing <= tol and it < max_iter:  # (a NaN swing does not count as converged)
-        c = c - np.linalg.solve(J, e)
-        planned = table + np.tensordot(c, basis, axes=1)
-        Xi, status = simulate_table(model, x0, planned[None], T)
-        it += 1
-        if status[0] != OK:
-            return failed("the design model's simulation failed", (swing0, math.nan), it, c)
-        states = Xi[0]
-        e = pendulum_state(res, states[-1])
-        swing = pendulum_swing(res, model, e)
+    iterate = _chord_fd if method == "fd" else _broyden
+    planned, states, swing0, swing, c, it, reason = iterate(
+        model, res, x0, table, basis, T, tol, max_iter
+    )
+    if reason:
+        return failed(reason, (swing0, swing), it, c)
     if not swing <= tol:
         return failed(f"no convergence in {max_iter} iterations", (swing0, swing), it, c)
     if np.any(np.abs(planned) > a_max * (1 + 1e-12)):
@@ -241,4 +413,4 @@ def plan_reference(
     if (np.abs(states[:, 10:13] - pos).max() > 1e-6
             or np.abs(states[:, 23:26] - vel).max() > 1e-6):  # fmt: skip
         return failed("the drive limits clipped the planned motion", (swing0, swing), it, c)
-    return PlannedReference(planned, states, (swing0, swing), c, it, True)
+    return PlannedReference(planned, states, (swing0, swing), c, it, True, "", pos, vel)

@@ -19,6 +19,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("bench", help="speed benchmarks against the straightforward route")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quick", action="store_true", help="shorter runs (for smoke tests)")
+    p.add_argument("--train-steps", type=int, default=None, metavar="N",
+                   help="transitions of each timed residual PPO run (default 2048, with "
+                   "--quick 128; 0 skips them)")  # fmt: skip
     p.set_defaults(func=run)
 
 
@@ -54,5 +57,8 @@ def load_benchmarks(name: str = "bench_model") -> ModuleType:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the model benchmarks (:mod:`benchmarks.bench_model`) and print the figures."""
-    return load_benchmarks().main(quick=args.quick, as_json=args.json)
+    """Run the benchmarks (:mod:`benchmarks.bench_model`) and print the figures."""
+    if args.train_steps is not None and args.train_steps < 0:
+        raise ValueError(f"--train-steps must be >= 0, got {args.train_steps}")
+    return load_benchmarks().main(quick=args.quick, as_json=args.json,
+                                  train_steps=args.train_steps)  # fmt: skip

@@ -1,4 +1,9 @@
-"""``crane-env campaign``: write a virtual measurement campaign (:mod:`crane_env.sysid.virtual`)."""
+"""``crane-env campaign``: write a virtual measurement campaign (:mod:`crane_env.sysid.virtual`).
+
+Realistic by default: the built crane's stiffnesses off its data sheet, misaligned IMUs,
+noise and bias on every measured column, quantised encoders, the logger's anti-alias
+filter. ``--ideal``: the data sheet's structure and an ideal logger (unit tests).
+"""
 
 from __future__ import annotations
 
@@ -34,7 +39,20 @@ def parse_floats(text: str) -> tuple[float, ...]:
 
 def register(subparsers) -> argparse.ArgumentParser:
     """Add the ``campaign`` subcommand (virtual instrumented crane) to argparse subparsers."""
-    p = subparsers.add_parser("campaign", help="write a virtual measurement campaign")
+    p = subparsers.add_parser(
+        "campaign",
+        help="write a virtual measurement campaign",
+        description="Simulate a measurement campaign of the virtual instrumented crane. "
+        "By default the campaign is realistic: every stiffness the eq. (54) calibration fits is "
+        "drawn within +-20 % of the data sheet from the seed, each IMU is misaligned by a few "
+        "tenths of a degree, every measured column (IMUs, rope angle, encoders, drive speeds) "
+        "carries white noise and a per-experiment bias, the encoders are quantised, and the "
+        "IMU and rope-angle channels pass a 4th-order Butterworth anti-alias low-pass at "
+        "0.4 x the sample rate before sampling; the commanded accelerations are exact. The "
+        "truth is not written into the campaign. --ideal: the data sheet's structure, exact "
+        "drive columns, IMU axes along the structure's, no filter (IMU and rope-angle noise "
+        "and bias only).",
+    )
     p.add_argument("--out", required=True, metavar="DIR", help="campaign directory to write")
     p.add_argument("--crane", metavar="PATH", help="crane data sheet (default: embedded)")
     p.add_argument("--seed", type=int, default=0)
@@ -59,7 +77,14 @@ def register(subparsers) -> argparse.ArgumentParser:
         type=float,
         default=1.0,
         metavar="K",
-        help="factor on the default sensor noise and bias (0: clean)",
+        help="factor on the default noise and bias of every measured column (0: none; "
+        "the realistic structure, quantisation and filter stay)",
+    )
+    p.add_argument(
+        "--ideal",
+        action="store_true",
+        help="ideal crane and logger: data-sheet stiffnesses, exact encoders and drive "
+        "speeds, aligned IMUs, no anti-alias filter (default: realistic)",
     )
     p.add_argument(
         "--damping",
@@ -125,6 +150,7 @@ def run(args: argparse.Namespace) -> int:
         damping=parse_damping(args.damping),
         gaps=args.gaps,
         model_factory=factory,
+        ideal=bool(getattr(args, "ideal", False)),
     )
     print(f"wrote {len(vc.campaign.experiments)} experiments to {vc.path}")
     return 0

@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from crane_env.model.extensions import REGISTRY, available_extensions
+from crane_env.sysid.campaign import read_campaign
 from crane_env.sysid.diagnosis import identify
 from crane_env.sysid.report import write_outputs
 
@@ -27,6 +28,10 @@ def register(subparsers) -> argparse.ArgumentParser:
                    "ray://host:10001, or local (pip install 'crane-env[ray]')")  # fmt: skip
     p.add_argument("--max-retries", type=int, default=2,
                    help="retries of a failed Ray task before the diagnosis fails")
+    p.add_argument("--flag-outliers", action="store_true",
+                   help="read past values beyond the plausibility limits and the data sheet "
+                   "(samples dropped, operating points kept) and name each one in the report "
+                   "instead of stopping (docs/measurements.md)")  # fmt: skip
     p.set_defaults(func=run)
     return p
 
@@ -48,8 +53,14 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--max-retries must be >= 0, got {args.max_retries}")
     from crane_env.util.raytools import RayTaskFailed
 
+    campaign, flags = args.campaign, []
+    if getattr(args, "flag_outliers", False):
+        campaign = read_campaign(args.campaign, outliers="flag")
+        flags = campaign.flags
+        for f in flags:
+            print(f"crane-env identify: outlier flagged: {f}", file=sys.stderr)
     try:
-        res = identify(args.campaign, ext, ray_address=getattr(args, "ray", None),
+        res = identify(campaign, ext, ray_address=getattr(args, "ray", None),
                        max_retries=getattr(args, "max_retries", 2))  # fmt: skip
     except ImportError as exc:  # --ray without the extra: the install hint
         print(f"crane-env identify: error: {exc}", file=sys.stderr)
@@ -57,6 +68,8 @@ def run(args: argparse.Namespace) -> int:
     except RayTaskFailed as exc:
         print(f"crane-env identify: error: {exc}", file=sys.stderr)
         return 1
+    notes = res.report["base"]["notes"]
+    notes[:0] = [f"outlier flagged: {f}" for f in flags]  # named in report.json and the note
     write_outputs(res, args.json, args.report, args.plots)
     names = ", ".join(f["effect"] for f in res.report["findings"]) or "-"
     print(f"verdict: {res.report['verdict']}; findings: {names} ({res.seconds:.1f} s)")

@@ -45,6 +45,7 @@ The kind is the group that holds the largest share.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -173,14 +174,19 @@ def group_energies(phi: np.ndarray, w2: np.ndarray, M: np.ndarray, K: np.ndarray
     ``M`` and ``w2`` are accepted for interface symmetry.
     """
     del M, w2
-    groups = dof_groups(phi.shape[0])
+    groups = _group_index(phi.shape[0])
     out = np.empty((phi.shape[1], len(groups)))
-    for g, idx in enumerate(groups.values()):
-        ix = np.ix_(idx, idx)
-        p = phi[list(idx), :]
-        out[:, g] = 0.5 * np.einsum("im,ij,jm->m", p, K[ix], p)
+    for g, idx in enumerate(groups):
+        p = phi[idx]
+        out[:, g] = 0.5 * np.einsum("im,ij,jm->m", p, K[idx[:, None], idx], p)
     out = np.clip(out, 0.0, None)
     return out / out.sum(axis=1, keepdims=True)
+
+
+@functools.lru_cache(maxsize=4)
+def _group_index(n_m: int) -> tuple[np.ndarray, ...]:
+    """Index arrays of the groups of :func:`dof_groups` for n_m DOFs."""
+    return tuple(np.array(idx) for idx in dof_groups(n_m).values())
 
 
 def mode_kind(fractions: np.ndarray, phi: np.ndarray, direction: str, hook_only: bool) -> str:
@@ -189,13 +195,26 @@ def mode_kind(fractions: np.ndarray, phi: np.ndarray, direction: str, hook_only:
     ``phi`` is the mode shape (n_m), ``direction`` its block; a pendulum mode is
     ``double_pendulum`` when its upper and lower angles move in anti-phase.
     """
-    group = tuple(dof_groups(phi.shape[0]))[int(np.argmax(fractions))]
-    if group != "pendulum":
-        return _GROUP_KIND.get(group, group)
-    if hook_only:
-        return "pendulum"
-    up, lo = _PENDULUM_PAIR[direction]
-    return "pendulum" if phi[up] * phi[lo] >= 0.0 else "double_pendulum"
+    return mode_kinds(np.asarray(fractions)[None], np.asarray(phi)[:, None], (direction,),
+                      hook_only)[0]  # fmt: skip
+
+
+def mode_kinds(
+    fractions: np.ndarray, phi: np.ndarray, directions: Sequence[str], hook_only: bool
+) -> tuple[str, ...]:
+    """:func:`mode_kind` of every mode: ``fractions`` (n, groups), ``phi`` (n_m, n)."""
+    names = tuple(dof_groups(phi.shape[0]))
+    out = []
+    for i, g in enumerate(np.argmax(fractions, axis=1)):
+        group = names[g]
+        if group != "pendulum":
+            out.append(_GROUP_KIND.get(group, group))
+        elif hook_only:
+            out.append("pendulum")
+        else:
+            up, lo = _PENDULUM_PAIR[directions[i]]
+            out.append("pendulum" if phi[up, i] * phi[lo, i] >= 0.0 else "double_pendulum")
+    return tuple(out)
 
 
 def normalise_signs(phi: np.ndarray, M: np.ndarray) -> np.ndarray:
@@ -342,19 +361,29 @@ def _block_modes(
     ``frozen`` (n_m, bool) are the DOFs left out (:func:`crane_env.model.simulation.frozen_mask`).
     """
     n_m = M.shape[0]
-    w2s, phis, dirs = [], [], []
-    for direction, dofs in block_dofs(n_m):
-        idx = [i for i in dofs if not frozen[i]]
-        w2, Y = generalized_eigh(K[np.ix_(idx, idx)], M[np.ix_(idx, idx)])
-        phi = np.zeros((n_m, len(idx)))
-        phi[idx] = Y
-        w2s.append(w2)
-        phis.append(phi)
-        dirs += [direction] * len(idx)
-    w2 = np.concatenate(w2s)
-    phi = np.concatenate(phis, axis=1)
+    blocks, dirs = _block_index(n_m, np.asarray(frozen, dtype=bool).tobytes())
+    w2 = np.empty(len(dirs))
+    phi = np.zeros((n_m, len(dirs)))
+    for idx, cols in blocks:
+        rows = idx[:, None]
+        w2[cols], phi[idx, cols] = generalized_eigh(K[rows, idx], M[rows, idx])
     order = np.argsort(w2, kind="stable")
     return w2[order], phi[:, order], [dirs[i] for i in order]
+
+
+@functools.lru_cache(maxsize=16)
+def _block_index(
+    n_m: int, frozen: bytes
+) -> tuple[tuple[tuple[np.ndarray, slice], ...], tuple[str, ...]]:
+    """Per block of :func:`block_dofs` its free DOFs and its columns among the modes;
+    the direction of every mode (``frozen`` is the mask's bytes)."""
+    mask = np.frombuffer(frozen, dtype=bool)
+    blocks, dirs = [], []
+    for direction, dofs in block_dofs(n_m):
+        idx = np.array([i for i in dofs if not mask[i]], dtype=np.intp)
+        blocks.append((idx, slice(len(dirs), len(dirs) + len(idx))))
+        dirs += [direction] * len(idx)
+    return tuple(blocks), tuple(dirs)
 
 
 def _finish(
@@ -375,7 +404,7 @@ def _finish(
     phi = normalise_signs(phi, lin.M)
     omega = np.sqrt(w2)
     frac = group_energies(phi, w2, lin.M, lin.K)
-    kinds = tuple(mode_kind(frac[i], phi[:, i], dirs[i], hook_only) for i in range(len(omega)))
+    kinds = mode_kinds(frac, phi, dirs, hook_only)
     x_tr, l = (float(v) for v in x0[QA][1:])
     D = zs = None
     if damping_ratios is not None:
@@ -462,5 +491,5 @@ __all__ = [
     "modal_damping_matrix", "state_space", "normalized_frequency", "pendulum_length",
     "check_operating_point", "rest_state", "reference_frequencies", "active_dofs", "KINDS",
     "DOF_GROUPS", "RADIAL_DOFS", "SLEWING_DOFS", "HOOK_ONLY_FROZEN", "PENDULUM_KINDS",
-    "block_dofs", "dof_groups", "group_energies", "mode_kind", "normalise_signs",
+    "block_dofs", "dof_groups", "group_energies", "mode_kind", "mode_kinds", "normalise_signs",
 ]  # fmt: skip

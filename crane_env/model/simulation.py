@@ -15,6 +15,7 @@ cranes in one call. It knows nothing of Gymnasium.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -68,6 +69,53 @@ def _kernel(name: str, variant: str):
     if variant not in VARIANTS:
         raise ValueError(f"kinematics must be one of {KINEMATICS}, got {variant!r}")
     return getattr(_gk, f"{name}_{variant}")
+
+
+@functools.lru_cache(maxsize=4)
+def _state_indices(ne: int) -> tuple[np.ndarray, ...]:
+    """Index arrays of :class:`CraneModel` for ``ne`` extra coordinates (copied per model)."""
+    return (
+        np.concatenate([np.arange(N_M), N_X + np.arange(ne)]),
+        np.concatenate([N_Q + np.arange(N_M), N_X + ne + np.arange(ne)]),
+        np.concatenate([np.arange(N_Q), N_X + np.arange(ne)]),
+        np.concatenate([N_Q + np.arange(N_Q), N_X + ne + np.arange(ne)]),
+        np.concatenate([np.arange(N_M), N_Q + np.arange(ne)]),
+        np.arange(N_M, N_Q),
+    )
+
+
+#: Entries of the parameter vector that come from the operating point (pack_parameters).
+_OP_SLOTS = tuple((_P_INDEX[k], f) for k, f in (("m_h", "hook_mass"), ("m_pl", "payload_mass"),
+                                                ("l_dp", "sling_length")))  # fmt: skip
+#: (params, extra) -> (parameter vector, drive limits) of recently built models.
+_PACK_CACHE: dict[tuple[CraneParameters, ExtraDofs | None], tuple[np.ndarray, np.ndarray]] = {}
+_PACK_CACHE_SIZE = 16
+
+
+def _packed(
+    params: CraneParameters, op: OperatingPoint, extra: ExtraDofs | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Fresh copies of :func:`pack_parameters` and :func:`drive_limits` for one model.
+
+    The parameters are frozen (and compare by value), so the vector of equal ones is
+    reused with the operating point's entries replaced: a model per experiment at
+    the same parameters (calibration, sweeps) packs them once.
+    """
+    key = (params, extra)
+    try:
+        hit = _PACK_CACHE.get(key)
+    except TypeError:  # unhashable field values: no reuse
+        key, hit = None, None
+    if hit is None:
+        hit = (pack_parameters(params, op, extra), drive_limits(params))
+        if key is not None:
+            if len(_PACK_CACHE) >= _PACK_CACHE_SIZE:
+                _PACK_CACHE.pop(next(iter(_PACK_CACHE)), None)
+            _PACK_CACHE[key] = hit
+    p = hit[0].copy()
+    for i, name in _OP_SLOTS:
+        p[i] = float(getattr(op, name))
+    return p, hit[1].copy()
 
 
 class SimulationError(RuntimeError):
@@ -183,14 +231,10 @@ class CraneModel:
         self.n_m = N_M + ne
         self.n_x = N_X + 2 * ne
         self.state_names = EXT_STATE_NAMES if ne else STATE_NAMES
-        self.qm_index = np.r_[np.arange(N_M), N_X + np.arange(ne)]
-        self.qdm_index = np.r_[N_Q + np.arange(N_M), N_X + ne + np.arange(ne)]
-        # kernel order q = [q_m (10), q_a (3), extra (ne)]: its indices in the state
-        self.q_index = np.r_[np.arange(N_Q), N_X + np.arange(ne)]
-        self._qd_index = np.r_[N_Q + np.arange(N_Q), N_X + ne + np.arange(ne)]
-        # columns of q_m / q_a in kernel order
-        self._m_cols = np.r_[np.arange(N_M), N_Q + np.arange(ne)]
-        self._a_cols = np.arange(N_M, N_Q)
+        # qm_index, qdm_index, q_index (kernel order q = [q_m (10), q_a (3), extra (ne)]:
+        # its indices in the state), its rates, and the columns of q_m / q_a in kernel order
+        (self.qm_index, self.qdm_index, self.q_index, self._qd_index, self._m_cols,
+         self._a_cols) = [a.copy() for a in _state_indices(ne)]  # fmt: skip
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number of seconds, got {dt}")
         self.dt = float(dt)
@@ -198,8 +242,7 @@ class CraneModel:
             raise ValueError(f"method must be one of {sorted(TABLEAUX)}, got {method!r}")
         self.method = method
         self.tab_a, self.tab_b, _ = TABLEAUX[method]
-        self.p = pack_parameters(params, self.op, extra)
-        self.lim = drive_limits(params)
+        self.p, self.lim = _packed(params, self.op, extra)
         self.frozen = frozen_mask(self.n_m, self.op.payload_mass, extra)
         n_m = self.n_m
         self.D = np.zeros((n_m, n_m)) if damping is None else np.array(damping, dtype=float)
@@ -270,15 +313,20 @@ class CraneModel:
         operating point of a sweep). Frozen DOFs (:attr:`frozen`) stay at zero.
         """
         x = self.state(gamma, x_tr, l)
+        qm, qk, cols = self.qm_index, self.q_index, self._m_cols
         if q_guess is not None:
-            x[self.qm_index] = np.where(self.frozen, 0.0, q_guess)
+            x[qm] = np.where(self.frozen, 0.0, q_guess)
+        frozen = bool(self.frozen.any())
+        f = np.empty(self.n_m)
+        K = np.empty((self.n_m, self.n_m + N_A))
         for _ in range(50):
-            f, K = self.static_terms(x)
-            Kmm = K[:, self._m_cols]
-            freeze_system(self.frozen, Kmm, rhs=f)
+            self._static(x[qk], self.p, f, K)  # static_terms(x), into the same buffers
+            Kmm = K[:, cols]
+            if frozen:
+                freeze_system(self.frozen, Kmm, rhs=f)
             dq = np.linalg.solve(Kmm, -f)
-            x[self.qm_index] += dq
-            if np.max(np.abs(dq)) < tol:
+            x[qm] += dq
+            if np.abs(dq).max() < tol:
                 return x
         raise SimulationError("rest position (38): Newton iteration did not converge")
 

@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -96,6 +96,16 @@ class CalibrationResult:
     message: str
     covariance: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 0)))
     jacobian: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 0)))
+    extra: dict[str, float] = field(default_factory=dict)  # jointly fitted extension values
+    extra_ci95: dict[str, tuple[float, float]] = field(default_factory=dict)  # log-normal
+    names_fitted: tuple[str, ...] = ()  # order of the covariance's rows: factors, extras
+
+    def correlation(self, a: str, b: str) -> float:
+        """Correlation of two fitted names (factors or extras) at the solution."""
+        i, j = self.names_fitted.index(a), self.names_fitted.index(b)
+        c = self.covariance
+        d = math.sqrt(max(c[i, i] * c[j, j], 1e-300))
+        return float(c[i, j] / d)
 
     def to_dict(self) -> dict:
         """JSON-ready summary (``{"value": x, "ci95": [lo, hi]}`` per name)."""
@@ -278,6 +288,7 @@ def calibrate(
     model_factory=None,
     loss: str = "linear",
     f_scale: float = 1.0,
+    extra: Mapping[str, tuple[float, float, float]] | None = None,
 ) -> CalibrationResult:
     """Calibrate structural stiffness factors to measured frequencies (eq. 54).
 
@@ -309,6 +320,14 @@ def calibrate(
         ``(params, operating point) -> CraneModel`` (default :class:`CraneModel`),
         e.g. a model with extensions (:func:`crane_env.model.extensions.model_factory`)
         for a joint calibration; ``"frequency"`` method only.
+    extra
+        Parameters of a model extension fitted jointly with the factors:
+        ``name -> (start, lower, upper)``, fitted in their logarithm (positive,
+        spanning decades). ``model_factory`` is then called as
+        ``model_factory(params, operating point, {name: value})``. A mechanism that
+        trades off with a stiffness (a slewing-gear spring in series with the
+        tower's torsion) is only separated from it when both are fitted together;
+        the covariance carries their correlation.
     loss, f_scale
         Loss of ``scipy.optimize.least_squares`` on the weighted residuals (default
         least squares; e.g. ``"soft_l1"`` with ``f_scale`` a few standard errors
@@ -333,6 +352,24 @@ def calibrate(
     factory = CraneModel if model_factory is None else model_factory
     if model_factory is not None and method != "frequency":
         raise CalibrationError("a model_factory needs method='frequency'")
+    extra = dict(extra or {})
+    if extra and model_factory is None:
+        raise CalibrationError("extra parameters need a model_factory(params, op, extra)")
+    x_names = tuple(extra)
+    x_lo = np.log([extra[n][1] for n in x_names]) if extra else np.zeros(0)
+    x_hi = np.log([extra[n][2] for n in x_names]) if extra else np.zeros(0)
+    u = np.log([extra[n][0] for n in x_names]) if extra else np.zeros(0)
+    u = np.clip(u, x_lo + 1e-9, x_hi - 1e-9)
+    ext_factory = factory
+
+    def with_extra(uu: np.ndarray):
+        """The model factory at extension parameters ``exp(uu)``."""
+        if not x_names:
+            return ext_factory
+        vals = {n: float(v) for n, v in zip(x_names, np.exp(uu), strict=True)}
+        return lambda p, o: ext_factory(p, o, vals)
+
+    factory = with_extra(u)
     meas = list(measurements)
     if not meas:
         raise CalibrationError("no measured structural frequencies to calibrate to")
@@ -399,10 +436,14 @@ def calibrate(
         return f, results
 
     def residual(k: np.ndarray, free: np.ndarray, kfix: np.ndarray) -> np.ndarray:
+        nonlocal factory
         kk = kfix.copy()
-        kk[free] = k
+        nk = int(free.sum())
+        kk[free] = k[:nk]
         p = _scaled(params, names, kk, {})
         if method == "frequency":
+            if x_names:
+                factory = with_extra(k[nk:] if len(k) > nk else u)
             f, _ = model_freqs(p)
             return (f - f_meas) / sig
         r = np.empty(len(meas))
@@ -436,16 +477,21 @@ def calibrate(
             f"{len(meas)} measured frequencies cannot determine {int(free.sum())} factors"
         )
     k = k0.copy()
+    nx = len(x_names)
+    lo_v = np.r_[np.full(int(free.sum()), lo), x_lo]
+    hi_v = np.r_[np.full(int(free.sum()), hi), x_hi]
     # The determinant form is re-solved with the scale s_j updated at the solution (the
     # other modes move with the stiffnesses), so that r_j ~ 2 df / f holds where it counts.
     for _ in range(3 if method == "determinant" else 1):
         sol = least_squares(
-            residual, k[free], args=(free, k0), bounds=(lo, hi), method="trf",
+            residual, np.r_[k[free], u], args=(free, k0), bounds=(lo_v, hi_v), method="trf",
             x_scale=1.0, diff_step=1e-5, xtol=1e-10, ftol=1e-12, gtol=1e-12, max_nfev=200,
             loss=loss, f_scale=f_scale,
         )  # fmt: skip
-        moved = np.max(np.abs(sol.x - k[free]))
-        k[free] = sol.x
+        nk = int(free.sum())
+        moved = np.max(np.abs(sol.x[:nk] - k[free]))
+        k[free] = sol.x[:nk]
+        u = sol.x[nk:]
         if method == "determinant":
             update_scale(_scaled(params, names, k, {}))
             if moved < 1e-6:
@@ -454,7 +500,7 @@ def calibrate(
         sol.jac = _jac(lambda kk: residual(kk, free, k0), k[free])
         sol.fun = residual(k[free], free, k0)
     J = sol.jac
-    n, p = len(meas), int(free.sum())
+    n, p = len(meas), int(free.sum()) + nx
     rss = float(sol.fun @ sol.fun)
     try:
         cov = np.linalg.inv(J.T @ J)
@@ -462,11 +508,17 @@ def calibrate(
         cov = np.linalg.pinv(J.T @ J)
     if not absolute_sigma:
         cov = cov * (rss / max(1, n - p))
-    std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    std_all = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    std, std_u = std_all[: p - nx], std_all[p - nx :]
     fit_names = [nm for nm, b in zip(names, free, strict=True) if b]
     ci = {nm: (max(lo, float(k[i] - 1.959964 * s)), min(hi, float(k[i] + 1.959964 * s)))
           for nm, i, s in zip(fit_names, np.flatnonzero(free), std, strict=True)}  # fmt: skip
+    x_val = {n: float(v) for n, v in zip(x_names, np.exp(u), strict=True)}
+    x_ci = {n: (float(np.exp(max(x_lo[i], u[i] - min(1.959964 * std_u[i], 50.0)))),
+                float(np.exp(min(x_hi[i], u[i] + min(1.959964 * std_u[i], 50.0)))))
+            for i, n in enumerate(x_names)}  # fmt: skip
     p_cal = _scaled(params, names, k, {})
+    factory = with_extra(u)
     f_model, _ = model_freqs(p_cal)
     return CalibrationResult(
         params=p_cal,
@@ -483,6 +535,9 @@ def calibrate(
         message=str(sol.message),
         covariance=cov,
         jacobian=J,
+        extra=x_val,
+        extra_ci95=x_ci,
+        names_fitted=(*fit_names, *x_names),
     )
 
 

@@ -12,13 +12,20 @@ Validation
 the experiment id and the row (line number in the file, header = 1):
 
 * ``campaign.toml``: missing or unknown keys, wrong types, unknown excitation,
-  duplicate experiment ids, out-of-range values, missing files;
+  duplicate experiment ids, out-of-range values, missing files, a data file
+  outside the campaign directory;
 * ``<experiment>.csv``: missing required / unknown / duplicate columns, a row
   with the wrong number of fields, a non-numeric or empty cell, NaN or
-  infinite values, ``t`` not strictly increasing, no data rows.
+  infinite values, ``t`` not strictly increasing, no data rows;
+* outliers: a sample beyond the plausibility limit of its column
+  (:func:`~crane_env.sysid.schema.column_limits`), an operating point outside
+  the data sheet (trolley travel, rope and sling range, load chart, slewing
+  speed). ``outliers="flag"`` reads past them and names each one in
+  :attr:`Campaign.flags`.
 
 Nothing is silently dropped: blank lines (no fields at all) are the only rows
-skipped. Missing rows (gaps in ``t``: a step above :data:`GAP_FACTOR` times
+skipped (with ``outliers="flag"``, rows beyond the limits are dropped and
+named). Missing rows (gaps in ``t``: a step above :data:`GAP_FACTOR` times
 the nominal sample period) are not errors; they are detected and reported in
 :attr:`Experiment.gaps`, and consumers work on :meth:`Experiment.segments`
 (gap-free pieces) or :meth:`Experiment.resample` (uniform grid plus a mask
@@ -54,6 +61,7 @@ from crane_env.sysid.schema import (
     GAP_FACTOR,
     IMU_COLUMNS,
     OPTIONAL_COLUMNS,
+    OUTLIER_MODES,
     REQUIRED_COLUMNS,
     SENSOR_KEYS,
     SENSORS,
@@ -62,8 +70,10 @@ from crane_env.sysid.schema import (
     TOP_REQUIRED_KEYS,
     Campaign,
     CampaignError,
+    ColumnLimit,
     Experiment,
     Sensor,
+    column_limits,
     find_gaps,
     gap_segments,
 )
@@ -109,7 +119,10 @@ _TYPE_NAMES = {float: "a number", str: "a string", dict: "a table", list: "an ar
 
 
 def read_campaign(
-    directory: str | os.PathLike, check_crane: bool = True, load_data: bool = True
+    directory: str | os.PathLike,
+    check_crane: bool = True,
+    load_data: bool = True,
+    outliers: str = "error",
 ) -> Campaign:
     """Read and validate a campaign directory (or the path of its ``campaign.toml``).
 
@@ -121,9 +134,19 @@ def read_campaign(
         Load the crane data sheet and check the sensor positions against it
         (jib IMU on the jib ``[0, l_j]``, tower IMU on the elastic upper tower
         part ``[h_tl, h_tl + h_tu]``) and the operating points against the
-        working ranges (trolley travel, rope range, sling range).
+        working ranges (trolley travel, rope range, sling range), the load chart
+        and the slewing drive's speed; the drive limits of the CSV columns
+        (:func:`~crane_env.sysid.schema.column_limits`) also come from it.
     load_data
         Read the CSV files (False: metadata only, files must still exist).
+    outliers
+        What to do with well-formed values beyond the limits (operating points
+        outside the data sheet, samples beyond the plausibility limits):
+        ``"error"`` raises; ``"flag"`` reads on and names each one in
+        :attr:`Campaign.flags`. Flagged operating points keep their
+        experiment; flagged samples are dropped (inside a record they become
+        gaps), and an experiment left with fewer than two samples is
+        excluded. Malformed files are errors in both modes.
 
     Returns
     -------
@@ -134,8 +157,12 @@ def read_campaign(
     FileNotFoundError
         No ``campaign.toml``.
     CampaignError
-        Anything malformed (message names file, experiment id, row).
+        Anything malformed (message names file, experiment id, row, column or key).
+    ValueError
+        ``outliers`` is not one of ``"error"``, ``"flag"``.
     """
+    if outliers not in OUTLIER_MODES:
+        raise ValueError(f"outliers must be one of {OUTLIER_MODES}, got {outliers!r}")
     p = Path(directory)
     toml_path = p / CAMPAIGN_FILE if p.is_dir() else p
     if not toml_path.is_file():
@@ -176,6 +203,8 @@ def read_campaign(
         except (ValueError, OSError) as exc:
             raise CampaignError(f"{name}: crane data sheet {str(crane)!r}: {exc}") from None
         check_sensor_positions(params, *(sensors[s].position for s in SENSORS), where=name)
+    limits = column_limits(params)
+    flags: list[str] = []
     experiments: list[Experiment] = []
     seen: set[str] = set()
     for i, tab in enumerate(doc["experiment"]):
@@ -189,15 +218,20 @@ def read_campaign(
             raise CampaignError(f"{where}: duplicate experiment id")
         seen.add(exp.id)
         if params is not None:
-            _check_range(params, exp, where)
-        csv_path = (root / exp.file).resolve()
+            problems = operating_point_problems(params, exp)
+            if problems and outliers == "error":
+                raise CampaignError(f"{where}: " + "; ".join(problems) + _HINT)
+            flags += [f"{where}: {q}; experiment kept" for q in problems]
+        csv_path = _data_path(root, exp.file, where)
         exp.path = str(csv_path)
         if not csv_path.is_file():
             raise CampaignError(f"{where}: data file {exp.file!r} not found ({csv_path})")
-        if load_data:
-            _read_series(csv_path, exp)
+        if load_data and not _read_series(csv_path, exp, limits, outliers, flags):
+            continue  # flagged as excluded
         experiments.append(exp)
     if not experiments:
+        if flags:
+            raise CampaignError(f"{name}: no experiment left after the flagged outliers: {flags}")
         raise CampaignError(f"{name}: no [[experiment]] tables")
     return Campaign(
         crane=str(crane),
@@ -206,7 +240,31 @@ def read_campaign(
         experiments=experiments,
         description=doc.get("description", ""),
         path=str(root.resolve()),
+        flags=flags,
     )
+
+
+_HINT = (
+    "; read_campaign(..., outliers='flag') or crane-env identify --flag-outliers reads past it "
+    "and names it"
+)
+
+
+def _data_path(root: Path, file: str, where: str) -> Path:
+    """The resolved data file of an experiment; it must lie inside the campaign directory."""
+    if Path(file).is_absolute():
+        raise CampaignError(
+            f"{where}: key 'file' must be a path relative to the campaign directory, "
+            f"got the absolute path {file!r}"
+        )
+    base = root.resolve()
+    path = (base / file).resolve()  # follows symbolic links
+    if not path.is_relative_to(base):
+        raise CampaignError(
+            f"{where}: key 'file' = {file!r} resolves to {str(path)!r}, outside the campaign "
+            f"directory {str(base)!r}"
+        )
+    return path
 
 
 def check_sensor_positions(
@@ -261,20 +319,53 @@ def _experiment_meta(tab: dict, where: str, nominal_dt: float) -> Experiment:
     )
 
 
-def _check_range(params: CraneParameters, e: Experiment, where: str) -> None:
+def operating_point_problems(params: CraneParameters, e: Experiment) -> list[str]:
+    """Why an experiment's operating point lies outside the data sheet (empty: it does not).
+
+    Checks the trolley travel, the rope and sling ranges, the load chart (the
+    allowed payload at ``trolley_position``) and the slewing drive's
+    ``max_speed``. Each entry names the key, the value and the limit.
+    """
     tr, ho = params.trolley, params.hoist
     checks = (
         ("trolley_position", e.trolley_position, tr.min_position, tr.max_position),
         ("rope_length", e.rope_length, ho.min_position, ho.max_position),
         ("sling_length", e.sling_length, *params.sling_range),
     )
-    for k, v, lo, hi in checks:
-        if not lo - 1e-9 <= v <= hi + 1e-9:
-            raise CampaignError(f"{where}: {k} {v} m outside the crane's range [{lo}, {hi}] m")
+    out = [
+        f"{k} {v} m outside the crane's range [{lo}, {hi}] m"
+        for k, v, lo, hi in checks
+        if not lo - 1e-9 <= v <= hi + 1e-9
+    ]
+    allowed = params.max_payload(e.trolley_position)  # [kg], load chart
+    if e.payload_mass > allowed * (1.0 + 1e-9):
+        top = max(m for _, m in params.load_chart)
+        out.append(
+            f"payload_mass {e.payload_mass} kg above the load chart's {allowed:.6g} kg at "
+            f"trolley_position {e.trolley_position} m (maximum load {top:.6g} kg)"
+        )
+    v_max = params.slewing.max_speed  # [rad/s]
+    if abs(e.slewing_speed) > v_max * (1.0 + 1e-9):
+        out.append(
+            f"slewing_speed {e.slewing_speed} rad/s beyond the slewing drive's max_speed "
+            f"{v_max:.6g} rad/s"
+        )
+    return out
 
 
-def _read_series(path: Path, exp: Experiment) -> None:
-    """Parse and validate one CSV into ``exp`` (data, columns, rows, gaps)."""
+def _read_series(
+    path: Path,
+    exp: Experiment,
+    limits: tuple[ColumnLimit, ...] = (),
+    outliers: str = "error",
+    flags: list[str] | None = None,
+) -> bool:
+    """Parse and validate one CSV into ``exp`` (data, columns, rows, gaps).
+
+    Samples beyond ``limits`` raise, or with ``outliers="flag"`` are dropped and
+    named in ``flags``. Returns False if the experiment is excluded (fewer than
+    two samples within the limits).
+    """
     name = str(path)
     with open(path, newline="", encoding="utf-8") as fh:
         reader = csv.reader(fh)
@@ -343,10 +434,63 @@ def _read_series(path: Path, exp: Experiment) -> None:
             f"{_where(name, exp.id, lines[r])}, column 't': time must increase strictly "
             f"({t[r]!r} s follows {t[r - 1]!r} s)"
         )
+    rows = np.array(lines, dtype=int)
+    hits = _limit_hits(arr, header, limits)
+    if hits and outliers == "error":
+        j, lim, bad = min(hits, key=lambda h: (int(np.flatnonzero(h[2])[0]), h[0]))
+        r = int(np.flatnonzero(bad)[0])
+        raise CampaignError(
+            f"{_where(name, exp.id, lines[r])}, column {header[j]!r}: {values[r][j].strip()} "
+            f"{lim.unit} outside the plausible range {lim.describe()} ({lim.group}: "
+            f"{lim.reason})" + _HINT
+        )
+    if hits:
+        flags = [] if flags is None else flags
+        drop = np.zeros(len(arr), dtype=bool)
+        for j, lim, bad in hits:
+            v = arr[bad, j]
+            worst = v[np.argmax(np.abs(v))]
+            flags.append(
+                f"{_where(name, exp.id)}, column {header[j]!r}, {_rows(rows[bad])}: "
+                f"{len(v)} sample(s) outside the plausible range {lim.describe()}, "
+                f"extreme {worst:.6g} {lim.unit} ({lim.group}: {lim.reason}); dropped"
+            )
+            drop |= bad
+        if np.count_nonzero(~drop) < 2:
+            flags.append(
+                f"{_where(name, exp.id)}: experiment excluded, {np.count_nonzero(~drop)} of "
+                f"{len(arr)} samples within the plausibility limits"
+            )
+            return False
+        arr, rows = arr[~drop], rows[~drop]
     exp.columns = tuple(header)
     exp.data = {h: np.ascontiguousarray(arr[:, j]) for j, h in enumerate(header)}
-    exp.rows = np.array(lines, dtype=int)
-    exp.gaps = find_gaps(t, exp.nominal_dt)
+    exp.rows = rows
+    exp.gaps = find_gaps(exp.data["t"], exp.nominal_dt)
+    return True
+
+
+def _limit_hits(
+    arr: np.ndarray, header: list[str], limits: tuple[ColumnLimit, ...]
+) -> list[tuple[int, ColumnLimit, np.ndarray]]:
+    """``(column index, limit, mask of the rows beyond it)`` of every column with outliers."""
+    out = []
+    for lim in limits:
+        for c in lim.columns:
+            if c in header:
+                j = header.index(c)
+                bad = lim.violated(arr[:, j])
+                if bad.any():
+                    out.append((j, lim, bad))
+    return out
+
+
+def _rows(rows: np.ndarray, shown: int = 5) -> str:
+    """``row 7`` / ``rows 7, 9, 12 and 40 more`` (line numbers in the file)."""
+    if len(rows) == 1:
+        return f"row {rows[0]}"
+    head = ", ".join(str(r) for r in rows[:shown])
+    return f"rows {head}" + (f" and {len(rows) - shown} more" if len(rows) > shown else "")
 
 
 # ================================================================== writing
@@ -447,6 +591,7 @@ def write_campaign(
 __all__ = [
     "Campaign", "CampaignError", "Experiment", "Sensor", "read_campaign", "write_campaign",
     "find_gaps", "gap_segments", "check_sensor_positions", "campaign_toml", "EXCITATIONS",
+    "operating_point_problems", "column_limits", "ColumnLimit", "OUTLIER_MODES",
     "SENSORS", "REQUIRED_COLUMNS", "OPTIONAL_COLUMNS", "ALL_COLUMNS", "IMU_COLUMNS",
     "DRIVE_COLUMNS", "CMD_COLUMNS", "SWAY_COLUMNS", "GAP_FACTOR", "CAMPAIGN_FILE",
 ]  # fmt: skip

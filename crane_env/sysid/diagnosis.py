@@ -44,16 +44,23 @@ model's scored terms plus every estimate that the compared models match
 within ``MATCH_GATE`` (modes of the model with the effects at the window
 position); an estimate a model does not match counts as an ``OUTLIER`` miss
 for that model. Fit: scan of the main parameter (log grid over its bounds,
-universe over all grid points); from each of the lowest local minima, least
-squares in the log of the fitted parameters (robust loss, nearest-mode
-residuals), then the eq. (54) stiffness factors re-calibrated *with* the
-extension (the base calibration may have absorbed part of the effect, e.g. a
-soft rope's shift of the jib's radial mode; the estimates are matched to the
-extended model at the nominal stiffnesses, not at the base calibration's,
-which would count the effect twice) and the extension refitted; the
-start with the largest calibration gain wins, and its joint stiffnesses
-become the diagnosis' parameters if the extension is accepted. Held
-parameters (``fit=False``, data sheet) are not fitted.
+universe over all grid points), at the diagnosis' stiffnesses and at the data
+sheet's; from each of the lowest local minima, the eq. (54) stiffness factors
+and the main parameter in one least squares
+(:func:`crane_env.sysid.fitting.joint_fit`): the base calibration may have
+absorbed part of the effect (a slewing-gear spring in series with the tower's
+torsion lowers the torsion frequency as a smaller ``c_tz`` does), and only the
+joint fit separates the two, by the modes that only the mechanism has (the
+gear's own mode) and by how the frequencies move over the operating points.
+The start with the largest calibration gain wins; its joint stiffnesses become
+the diagnosis' parameters if the extension is accepted. Whether the mechanism
+or the stiffness factor explains the data is decided on the held-out split
+(the mechanism with its joint stiffnesses against the base calibration), and
+the report shows the trade-off: the factors re-calibrated at multiples of the
+fitted value, with the calibration chi-square of each
+(:func:`crane_env.sysid.fitting.tradeoff_profile`), and the correlations of
+the main parameter with the factors. Held parameters (``fit=False``, data
+sheet) are not fitted.
 
 Held-out error. Every comparison is a normalised residual ``r``:
 
@@ -76,7 +83,10 @@ no more); the reported error is ``sqrt(chi2 / N)``
 is accepted and ``chi2 <= UNEXPLAINED_FACTOR Q`` (a note flags ``chi2 > Q``
 as marginal); ``explained`` if extensions were accepted and the final
 ``chi2 <= UNEXPLAINED_FACTOR Q``; else ``unexplained`` (the residual stays
-well above the uncertainty).
+well above the uncertainty). An ``unexplained`` campaign names no cause: the
+extensions accepted on the way lowered the misfit without explaining it, and
+the report lists them apart (``partial``), as a crane whose physics the library
+lacks would otherwise get its closest extension named.
 
 Nonlinearity and estimator bias: every replayable experiment's base-model
 replay (noise-free) is analysed with the same estimator and window; per mode,
@@ -280,6 +290,12 @@ def _identify(campaign, extensions, min_snr, threads=1, fan_out=None) -> Identif
     c1, n1 = chi2(dg.terms(held, effects))
     verdict, limit = selection.verdict(dg, findings, c0, n0, c1)
     out_findings = [selection.finding_entry(dg, f) for f in findings]
+    partial: list[dict] = []
+    if verdict == "unexplained" and out_findings:
+        # the extended model still misses the data: what was accepted lowered the misfit
+        # but is not named as the cause (a crane with physics outside the library would
+        # otherwise get its closest extension named with confidence)
+        partial, out_findings = out_findings, []
     base = dg.base_summary()
     e0 = math.sqrt(c0 / n0)
     e1 = math.sqrt(c1 / max(n1, 1))
@@ -299,7 +315,8 @@ def _identify(campaign, extensions, min_snr, threads=1, fan_out=None) -> Identif
         "notes": dg.notes + [f"{eid}: {n}" for eid, ed in dg.exps.items() for n in ed.notes],
         "campaign": camp.path, "n_experiments": len(camp.experiments),
     })  # fmt: skip
-    report = json_ready({"verdict": verdict, "findings": out_findings, "base": base})
+    report = json_ready({"verdict": verdict, "findings": out_findings, "partial": partial,
+                         "base": base})
     json.dumps(report, allow_nan=False)  # guard: no NaN anywhere
     return IdentifyResult(report, dg, effects, time.perf_counter() - t0)
 

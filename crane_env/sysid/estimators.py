@@ -50,22 +50,74 @@ STRUCTURAL_KINDS = ("tower_bending", "tower_torsion", "jib_radial", "jib_slewing
 PENDULUM_KINDS = ("pendulum", "double_pendulum")
 
 
+#: Drive speed columns and the position encoder each one differentiates.
+SPEED_POSITION = {"gamma_dot": "gamma", "x_tr_dot": "x_tr", "l_dot": "l"}
+#: A speed sample counts as moving beyond REST_SIGMAS x its noise level at rest.
+REST_SIGMAS = 6.0
+
+
+def noise_level(x: np.ndarray) -> tuple[float, float]:
+    """Robust centre and standard deviation of a signal's last quarter.
+
+    Median and 1.4826 x the median absolute deviation: a logger's bias and white
+    noise where the signal is at rest there, unaffected by a few outliers.
+    """
+    tail = np.asarray(x, float)[-max(len(x) // 4, 10) :]
+    centre = float(np.median(tail))
+    return centre, 1.4826 * float(np.median(np.abs(tail - centre)))
+
+
+def _tail_rests(exp, speed: str, tol: float) -> bool:
+    """Whether the drive of ``speed`` is at rest over the record's last quarter.
+
+    A speed reading's bias is indistinguishable from slow motion, so the
+    position encoder decides: its slope over the tail must be within five
+    standard errors of zero (and below ``tol`` for noise-free records).
+    """
+    pos = SPEED_POSITION[speed]
+    if not exp.has(pos):
+        return True
+    n = len(exp)
+    tail = slice(n - max(n // 4, 10), n)
+    t, x = exp.t[tail], exp.column(pos)[tail]
+    if len(t) < 3 or np.ptp(t) <= 0:
+        return True
+    coef, res, *_ = np.polyfit(t - t.mean(), x, 1, full=True)
+    dof = max(len(t) - 2, 1)
+    sigma = math.sqrt(float(res[0]) / dof) if len(res) else 0.0
+    se = sigma / math.sqrt(float(np.sum((t - t.mean()) ** 2)))
+    return abs(float(coef[0])) <= max(5.0 * se, tol)
+
+
 def free_window(exp, settle: float = 0.0, tol: float = 1e-6) -> slice:
     """Index slice of an experiment after its drives have come to rest.
 
-    The drives are at rest when ``gamma_dot``, ``x_tr_dot``, ``l_dot`` and any
-    commanded accelerations are below ``tol`` until the end of the record;
-    ``settle`` [s] more are skipped (e.g. a drive lag).
+    A drive is moving while its commanded acceleration (where recorded) exceeds
+    ``tol`` or while its measured speed departs from its value at rest by more
+    than :data:`REST_SIGMAS` x its noise level (:func:`noise_level`; ``tol`` for
+    noise-free records). The speeds still count where commands are recorded: a
+    lagging drive moves on after its command ended. A drive whose position
+    encoder still moves over the record's tail never comes to rest (empty
+    window). ``settle`` [s] more are skipped (e.g. a drive lag).
     """
-    moving = np.zeros(len(exp), dtype=bool)
-    for c in ("gamma_dot", "x_tr_dot", "l_dot", "gamma_ddot_cmd", "x_tr_ddot_cmd", "l_ddot_cmd"):
+    n = len(exp)
+    moving = np.zeros(n, dtype=bool)
+    for c in ("gamma_ddot_cmd", "x_tr_ddot_cmd", "l_ddot_cmd"):
         if exp.has(c):
             moving |= np.abs(exp.column(c)) > tol
+    for c in SPEED_POSITION:
+        if not exp.has(c):
+            continue
+        if not _tail_rests(exp, c, tol):
+            return slice(n, n)
+        x = exp.column(c)
+        centre, sigma = noise_level(x)
+        moving |= np.abs(x - centre) > max(tol, REST_SIGMAS * sigma)
     idx = np.flatnonzero(moving)
     start = 0 if len(idx) == 0 else int(idx[-1]) + 1
-    if settle > 0 and start < len(exp):
+    if settle > 0 and start < n:
         start = int(np.searchsorted(exp.t, exp.t[start] + settle))
-    return slice(start, len(exp))
+    return slice(start, n)
 
 
 def window_position(exp, window: slice | None = None) -> tuple[float, float]:

@@ -25,30 +25,50 @@ from crane_env.sysid.estimation import calibration_measurements, modal_at_window
 from crane_env.sysid.replay import drive_residuals
 from crane_env.sysid.state import DiagnosisState
 from crane_env.sysid.terms import (
-    ALTERNATION_TOL,
     CALIBRATION_LOSS,
     DIAG_GATE,
-    MAX_ALTERNATIONS,
     NOMINAL_TOKEN,
     OUTLIER,
+    REMATCH_GATE,
     dof_effects,
 )
 
 
 def calibrate_base(dg: DiagnosisState) -> None:
-    """Eq. (54) on the calibration split's structural frequencies."""
+    """Eq. (54) on the calibration split's structural frequencies.
+
+    The estimates are matched to the data sheet's modes within a wide gate (the
+    built crane may differ from its data sheet by tens of per cent in a stiffness),
+    then re-matched at the calibrated model within ``REMATCH_GATE`` and the
+    calibration repeated until the matched set settles (at most three times): an
+    estimate that the wide gate gave to the wrong mode (two close modes biasing each
+    other in a damped record) is hundreds of standard errors off and would pull even
+    a robust loss.
+    """
     from crane_env.sysid.calibration import CalibrationError, calibrate
 
     cal = dg.split["calibration"]
     meas = calibration_measurements(
         dg, {eid: modal_at_window(dg.nominal, dg.exps[eid].exp) for eid in cal}
     )
+    x0 = None
     try:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            dg.calibration = calibrate(dg.nominal, meas, **CALIBRATION_LOSS)
+        for _ in range(3):
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                result = calibrate(dg.nominal, meas, x0=x0, **CALIBRATION_LOSS)
+            new = calibration_measurements(
+                dg, {eid: modal_at_window(result.params, dg.exps[eid].exp) for eid in cal},
+                rel_tol=REMATCH_GATE,
+            )
+            if [(m.source, m.frequency) for m in new] == [(m.source, m.frequency) for m in meas]:
+                break
+            if len(new) < len(result.factors):
+                break
+            meas, x0 = new, [result.factors[n] for n in result.factors]
         for w in caught:
             dg.notes.append(f"calibration: {w.message}")
+        dg.calibration = result
         dg.params = dg.calibration.params
     except CalibrationError as exc:
         dg.notes.append(f"calibration not possible ({exc}); nominal stiffnesses used")
@@ -56,7 +76,7 @@ def calibrate_base(dg: DiagnosisState) -> None:
         dg.params = dg.nominal
 
 
-def joint_calibration(dg: DiagnosisState, dof: dict):
+def joint_calibration(dg: DiagnosisState, dof: dict, x0: list[float] | None = None):
     """Eq. (54) on the calibration split with the DOF extensions ``dof`` in the model.
 
     The base calibration (without them) absorbs part of what they do, e.g. a soft
@@ -84,7 +104,7 @@ def joint_calibration(dg: DiagnosisState, dof: dict):
                                       check=False)  # fmt: skip
         return out
 
-    cal, x0, meas = None, None, calibration_measurements(dg, modes(dg.nominal))
+    cal, meas = None, calibration_measurements(dg, modes(dg.nominal))
     for _ in range(3):
         try:
             with warnings.catch_warnings():
@@ -101,77 +121,173 @@ def joint_calibration(dg: DiagnosisState, dof: dict):
     return cal.params, cal
 
 
-def fit_frequencies(dg: DiagnosisState, name: str, fixed: dict) -> dict | None:
-    """Fit a frequency extension, then re-calibrate eq. (54) jointly with it and refit.
+def joint_fit(dg: DiagnosisState, name: str, fixed: dict, start: dict,
+              x0: list[float] | None = None):  # fmt: skip
+    """Eq. (54) with frequency extension ``name``'s main parameter fitted jointly.
 
-    :mod:`crane_env.sysid.diagnosis`, "Frequency extensions"; the joint parameters come
-    back in the fit's ``"_joint"`` entry, which :func:`crane_env.sysid.selection.select`
-    keeps in ``dg.joint_fits[name]`` (so a Ray task copy works too) and become the
-    diagnosis' parameters when the extension is accepted.
+    The stiffness factors and the main parameter (in its logarithm) are one least
+    squares problem, so that a mechanism in series with a stiffness (a
+    slewing-gear spring with the tower's torsion) is separated from that stiffness
+    by the modes that only the mechanism has (the gear's own mode) and by the
+    operating points, and the covariance carries their correlation. Estimates are
+    matched at the data sheet's stiffnesses with the extension at ``start`` (see
+    :func:`joint_calibration`), then re-matched at the result until the matched
+    set settles. Returns the :class:`~crane_env.sysid.calibration.CalibrationResult`
+    (``extra`` holds the main parameter) or None.
     """
-    starts = grid_starts(dg, name, fixed)
+    from crane_env.modal.analysis import modal_analysis
+    from crane_env.sysid.calibration import CalibrationError, calibrate
+    from crane_env.sysid.estimators import window_position
+
+    ext = get_extension(name)
+    main = ext.fitted[0]
+    base = {**ext.defaults(), **start}
+    lo, hi = max(main.bounds[0], 1e-12), main.bounds[1]
+
+    def dof_at(v: float) -> dict:
+        return dof_effects({**fixed, name: {**base, main.name: float(v)}})
+
+    def modes(params, v: float) -> dict:
+        out = {}
+        for eid in dg.split["calibration"]:
+            e = dg.exps[eid].exp
+            x_tr, l = window_position(e)
+            out[eid] = modal_analysis(build_model(params, e.modal_operating_point(), dof_at(v)),
+                                      x_tr, l, check=False)  # fmt: skip
+        return out
+
+    v0 = float(np.clip(base[main.name], lo, hi))
+    meas = calibration_measurements(dg, modes(dg.nominal, v0))
+    cal = None
+    for _ in range(3):
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                cal = calibrate(dg.nominal, meas, x0=x0, **CALIBRATION_LOSS,
+                                extra={main.name: (v0, lo, hi)},
+                                model_factory=lambda p, o, x: build_model(p, o, dof_at(
+                                    x[main.name])))  # fmt: skip
+        except CalibrationError:
+            return None
+        v0 = cal.extra[main.name]
+        new = calibration_measurements(dg, modes(cal.params, v0), rel_tol=DIAG_GATE)
+        if [(m.source, m.frequency, m.kind) for m in new] == [
+                (m.source, m.frequency, m.kind) for m in meas]:  # fmt: skip
+            break
+        meas, x0 = new, [cal.factors[n] for n in cal.factors]
+    return cal
+
+
+#: Main-parameter multiples at which :func:`tradeoff_profile` re-calibrates.
+PROFILE_STEPS = (0.25, 0.5, 1.0, 2.0, 4.0)
+
+
+def tradeoff_profile(dg: DiagnosisState, name: str, fixed: dict, values: dict,
+                     x0: list[float] | None = None) -> list[dict]:  # fmt: skip
+    """The stiffness factors against the extension's main parameter (eq. 54 at each).
+
+    At :data:`PROFILE_STEPS` multiples of the fitted value the stiffnesses are
+    re-calibrated with the extension held, and the calibration split's frequency
+    chi-square is evaluated on one common set of estimates; the last row is the
+    base model (no extension: every factor free to absorb it). An engineer reads
+    from it which factor trades off with the mechanism and what each side costs.
+    """
+    ext = get_extension(name)
+    main = ext.main_parameter
+    cal = dg.split["calibration"]
+    rows, effs = [], []
+    for step in PROFILE_STEPS:
+        vals = {**values, main: values[main] * step}
+        j = joint_calibration(dg, dof_effects({**fixed, name: vals}), x0=x0)
+        if j is None:
+            continue
+        effs.append(({**fixed, name: vals}, j[0], dg.new_token(), j[1]))
+    effs.append((fixed, dg.params, dg.params_token, dg.calibration))  # the factors alone
+    keys: dict[str, set] = {eid: set(dg.universe(eid, [fixed])) for eid in cal}
+    for eff, params, token, _ in effs:
+        with dg.using(params, token):
+            for eid in cal:
+                keys[eid] |= set(dg.matched(eid, eff))
+    for eff, params, token, c in effs:
+        with dg.using(params, token):
+            r = [dg.freq_residual(eid, k, eff) for eid in cal for k in sorted(keys[eid])]
+        rows.append({
+            main: eff.get(name, {}).get(main) if name in eff else None,
+            "factors": {} if c is None else {n: float(v) for n, v in c.factors.items()},
+            "chi2": float(np.sum(np.minimum(np.abs(r), OUTLIER) ** 2)), "n": len(r),
+        })  # fmt: skip
+    return rows
+
+
+def fit_frequencies(dg: DiagnosisState, name: str, fixed: dict) -> dict | None:
+    """Fit a frequency extension jointly with the eq. (54) stiffness factors.
+
+    From every start of :func:`grid_starts`, :func:`joint_fit` (factors and the
+    main parameter in one least squares, warm-started at the base calibration's
+    factors for the starts scanned there, at the data sheet's for the others); the
+    start with the largest calibration gain on a common set of estimates wins. Its
+    joint stiffnesses come back in the fit's ``"_joint"`` entry, which
+    :func:`crane_env.sysid.selection.select` keeps in ``dg.joint_fits[name]`` (so a
+    Ray task copy works too) and which become the diagnosis' parameters when the
+    extension is accepted.
+    """
+    starts = grid_starts(dg, name, fixed, tagged=True)
     if not starts:
         return None
     if dg.calibration is None:
-        return fit_frequency_extension(dg, name, fixed, start=starts[0])
-    best, best_gain, best_joint = None, math.inf, None
-    # the base calibration may have absorbed part of the effect, so the best grid point
-    # without it need not be the best with it: every local minimum of the scan is refitted
-    for st in starts:
-        f = fit_frequency_extension(dg, name, fixed, start=st)
-        if f is None:
+        return fit_frequency_extension(dg, name, fixed, start=starts[0][0])
+    ext = get_extension(name)
+    main = ext.main_parameter
+    cal_ids = dg.split["calibration"]
+    base_x0 = [dg.calibration.factors[n] for n in dg.calibration.factors]
+    fits = []
+    for st, at_calibrated in starts:
+        c = joint_fit(dg, name, fixed, st, x0=base_x0 if at_calibrated else None)
+        if c is None:
             continue
-        # alternate: stiffnesses re-calibrated with the extension, extension refitted with
-        # them, until the extension's parameters settle (an effect that trades off with a
-        # stiffness, e.g. c_slew with the tower's torsion c_tz, moves along the valley)
-        joint, g, vals = None, None, f["values"]
-        for _ in range(MAX_ALTERNATIONS):
-            j = joint_calibration(dg, dof_effects({**fixed, name: vals}))
-            if j is None:
-                break
-            token = dg.new_token()
-            with dg.using(j[0], token):
-                g_new = fit_frequency_extension(dg, name, fixed, start=vals)
-            if g_new is None:
-                break
-            joint, g = (j[0], j[1], token), g_new
-            moved = max(abs(math.log(g_new["values"][p.name] / vals[p.name]))
-                        for p in get_extension(name).fitted)  # fmt: skip
-            vals = g_new["values"]
-            if moved < ALTERNATION_TOL:
-                break
-        if joint is None:
-            if f["calibration_chi2"]["after"] - f["calibration_chi2"]["before"] < best_gain:
-                best, best_joint = f, None
-                best_gain = f["calibration_chi2"]["after"] - f["calibration_chi2"]["before"]
-            continue
-        if g is None:
-            continue
-        token = joint[2]
-        # chi2 before: base with the base calibration; after: joint calibration + extension
-        cal = dg.split["calibration"]
-        eff = {**fixed, name: g["values"]}
-        keys = {eid: dg.universe(eid, [fixed]) for eid in cal}
-        with dg.using(joint[0], token):
-            for eid in cal:
-                keys[eid] = sorted(set(keys[eid]) | set(dg.matched(eid, eff)))
-            r1 = [dg.freq_residual(eid, k, eff) for eid in cal for k in keys[eid]]
-        r0 = [dg.freq_residual(eid, k, fixed) for eid in cal for k in keys[eid]]
-        c0 = float(np.sum(np.minimum(np.abs(r0), OUTLIER) ** 2))
+        vals = {**ext.defaults(), **st, main: c.extra[main]}
+        fits.append((c, vals, dg.new_token()))
+    if not fits:
+        return None
+    keys: dict[str, set] = {eid: set(dg.universe(eid, [fixed])) for eid in cal_ids}
+    for c, vals, token in fits:
+        with dg.using(c.params, token):
+            for eid in cal_ids:
+                keys[eid] |= set(dg.matched(eid, {**fixed, name: vals}))
+    r0 = [dg.freq_residual(eid, k, fixed) for eid in cal_ids for k in sorted(keys[eid])]
+    c0 = float(np.sum(np.minimum(np.abs(r0), OUTLIER) ** 2))
+    best = None
+    for c, vals, token in fits:
+        with dg.using(c.params, token):
+            r1 = [dg.freq_residual(eid, k, {**fixed, name: vals})
+                  for eid in cal_ids for k in sorted(keys[eid])]  # fmt: skip
         c1 = float(np.sum(np.minimum(np.abs(r1), OUTLIER) ** 2))
-        k, n = g["k"] + len(joint[1].factors), len(r0)
-        g.update({"calibration_chi2": {"before": c0, "after": c1, "n": n},
-                  "delta_aic": c1 - c0 + 2 * k,
-                  "delta_bic": c1 - c0 + k * math.log(max(n, 2)),
-                  "joint_calibration": joint[1].to_dict()})  # fmt: skip
-        if c1 - c0 < best_gain:
-            best, best_gain, best_joint = g, c1 - c0, (joint[0], token)
-    if best is not None and best_joint is not None:
-        best["_joint"] = best_joint  # popped by select(): not part of the report
-    return best
+        if best is None or c1 < best[0]:
+            best = (c1, c, vals, token)
+    c1, c, vals, token = best
+    n = len(r0)
+    k = 1 + len(c.std)
+    lo_ci, hi_ci = c.extra_ci95[main]
+    ci = {p: [float(v), float(v)] for p, v in vals.items()}
+    ci[main] = [lo_ci, hi_ci]
+    std = dict.fromkeys(vals, 0.0)
+    std[main] = float(vals[main] * math.log(hi_ci / lo_ci) / (2 * 1.959964))
+    corr = {f: c.correlation(main, f) for f in c.std}
+    out = {
+        "effect": name, "values": vals, "ci95": ci, "std": std, "k": k,
+        "calibration_chi2": {"before": c0, "after": c1, "n": n},
+        "delta_aic": c1 - c0 + 2 * k, "delta_bic": c1 - c0 + k * math.log(max(n, 2)),
+        "joint_calibration": c.to_dict(), "correlation": corr,
+    }  # fmt: skip
+    if out["delta_bic"] < 0:  # a candidate: show what it trades off against
+        out["profile"] = tradeoff_profile(dg, name, fixed, vals,
+                                          x0=[c.factors[f] for f in c.factors])  # fmt: skip
+    out["_joint"] = (c.params, token)  # popped by select(): not part of the report
+    return out
 
 
-def grid_starts(dg: DiagnosisState, name: str, fixed: dict, n_starts: int = 2) -> list[dict]:
+def grid_starts(dg: DiagnosisState, name: str, fixed: dict, n_starts: int = 2,
+                tagged: bool = False) -> list:  # fmt: skip
     """Local minima of log-grid scans of the main parameter (lowest cost first).
 
     Two scans, ``n_starts`` minima from each: at the diagnosis' stiffnesses and at
@@ -240,9 +356,12 @@ def grid_starts(dg: DiagnosisState, name: str, fixed: dict, n_starts: int = 2) -
         return new
 
     starts = distinct(minima(), [])
+    n_cal = len(starts)
     if dg.calibration is not None:
         with dg.using(dg.nominal, NOMINAL_TOKEN):
             starts += distinct(minima(), starts)
+    if tagged:  # (start, scanned at the diagnosis' stiffnesses)
+        return [(st, i < n_cal) for i, st in enumerate(starts)]
     return starts
 
 
@@ -421,6 +540,6 @@ def fit(dg: DiagnosisState, name: str, fixed: dict) -> dict | None:
 
 
 __all__ = [
-    "calibrate_base", "joint_calibration", "fit", "fit_frequencies", "grid_starts",
-    "fit_frequency_extension",
+    "calibrate_base", "joint_calibration", "joint_fit", "tradeoff_profile", "fit",
+    "fit_frequencies", "grid_starts", "fit_frequency_extension", "PROFILE_STEPS",
 ]  # fmt: skip

@@ -23,7 +23,6 @@ from crane_env.sysid.terms import (
     FREQ_FLOOR,
     MATCH_GATE,
     REPLAY_FLOOR,
-    REPLAY_GROUPS,
     SIGNIFICANCE,
 )
 from crane_env.util.atomic import atomic_write_bytes, atomic_write_text
@@ -113,7 +112,17 @@ def markdown_report(res: IdentifyResult) -> str:
         L.append(f"- `{n}`: not tested (needs extra degrees of freedom in the derivation).")
     L.append("")
     L += ["## Findings", ""]
-    if not r["findings"]:
+    if r.get("partial"):
+        L += ["No cause named with confidence: the extended model still misses the data. "
+              "These extensions lowered the held-out misfit without explaining it (treat "
+              "them as leads, not as the cause):", ""]
+        for f in r["partial"]:
+            h = f["held_out"]
+            main = REGISTRY[f["effect"]].main_parameter
+            L.append(f"- `{f['effect']}` ({main} = {f['parameters'][main]['value']:.4g}): "
+                     f"held-out error {h['before']:.3g} -> {h['after']:.3g}")
+        L.append("")
+    elif not r["findings"]:
         L += [
             "No cause named."
             + (
@@ -134,7 +143,8 @@ def markdown_report(res: IdentifyResult) -> str:
         h = f["held_out"]
         L += ["", f"Gain on the held-out split: {100 * h['relative_gain']:.1f} % "
               f"({h['before']:.3g} -> {h['after']:.3g}).", ""]  # fmt: skip
-    if r["findings"]:
+        L += tradeoff_lines(f, ext.main_parameter)
+    if r["findings"] or r.get("partial"):
         L += [
             f"Extended model on the held-out split: normalised error {ho['final_error']:.3g} "
             f"(chi2 {ho['final_chi2']:.1f}, limit {ho['chi2_limit']:.1f}).",
@@ -149,8 +159,31 @@ def markdown_report(res: IdentifyResult) -> str:
     return "\n".join(L)
 
 
+def tradeoff_lines(f: dict, main: str) -> list[str]:
+    """Markdown of a frequency extension's joint stiffnesses and trade-off profile."""
+    prof = f.get("profile") or []
+    if not prof:
+        return []
+    names = list(prof[-1]["factors"]) or list(prof[0]["factors"])
+    corr = f.get("correlation", {})
+    strong = [f"{n} ({corr[n]:+.2f})" for n in names if abs(corr.get(n, 0.0)) >= 0.5]
+    L = ["Stiffness factor or mechanism: the factors re-calibrated (eq. 54) with "
+         f"{main} held at multiples of its fitted value, and the calibration split's "
+         "frequency chi-square; the last row is the base model, whose factors absorb what "
+         "they can." + (f" {main} correlates with " + ", ".join(strong) + "."
+                        if strong else ""),
+         "", f"| {main} | " + " | ".join(names) + " | chi2 |",
+         "|---" * (len(names) + 2) + "|"]  # fmt: skip
+    for r in prof:
+        v = "base model" if r.get(main) is None else f"{r[main]:.4g}"
+        cells = [f"{r['factors'][n]:.4f}" if n in r["factors"] else "-" for n in names]
+        L.append(f"| {v} | " + " | ".join(cells) + f" | {r['chi2']:.1f} |")
+    return L + [""]
+
+
 def write_plots(res: IdentifyResult, directory: str | os.PathLike) -> list[Path]:
-    """Frequency-error (Fig. 3/4 style), damping and replay figures (PNG, atomic)."""
+    """Frequency-error (Fig. 3/4 style) and damping figures, and one figure per experiment
+    (:mod:`crane_env.sysid.figures`: spectra with the model's modes, replays); PNG, atomic."""
     from crane_env.modal.plots import pyplot
 
     plt = pyplot()
@@ -237,31 +270,9 @@ def write_plots(res: IdentifyResult, directory: str | os.PathLike) -> list[Path]
     fig.tight_layout()
     save(fig, "damping.png")
 
-    shown = [i for i in dg.split["held_out"] if dg.exps[i].replayable][:2]
-    for eid in shown:
-        base = dg.replay(eid, {})
-        ext = dg.replay(eid, res.effects) if res.effects else None
-        if base is None or not base.signals:
-            continue
-        e = dg.exps[eid].exp
-        groups = [g for g in REPLAY_GROUPS if g in base.z]
-        fig, axes = plt.subplots(len(groups), 1, figsize=(9, 1.9 * len(groups)), squeeze=False)
-        for ax, g in zip(axes[:, 0], groups, strict=True):
-            c = max((c for c in REPLAY_GROUPS[g] if e.has(c)), key=lambda c: np.std(e.column(c)))
-            y = e.column(c)
-            bias = float(np.mean(y - base.signals[c])) if g != "drives" else 0.0
-            ax.plot(e.t, y, color="0.3", lw=0.8, label="measured")
-            ax.plot(e.t, base.signals[c] + bias, color="C0", lw=1, label="base")
-            if ext is not None and ext.signals:
-                b2 = float(np.mean(y - ext.signals[c])) if g != "drives" else 0.0
-                ax.plot(e.t, ext.signals[c] + b2, color="C3", lw=1, ls="--", label="extended")
-            ax.set_ylabel(c, fontsize=7)
-            ax.tick_params(labelsize=7)
-        axes[0, 0].legend(fontsize=7)
-        axes[-1, 0].set_xlabel("t [s]")
-        fig.suptitle(f"Replay of held-out experiment {eid}", fontsize=10)
-        fig.tight_layout()
-        save(fig, f"replay_{eid}.png")
+    from crane_env.sysid.figures import write_experiment_figures
+
+    written += write_experiment_figures(res, out_dir, plt)
     return written
 
 
@@ -277,4 +288,4 @@ def write_outputs(res: IdentifyResult, json_path: str | os.PathLike | None = Non
         atomic_write_text(report_path, markdown_report(res))
 
 
-__all__ = ["markdown_report", "write_plots", "write_outputs"]
+__all__ = ["markdown_report", "tradeoff_lines", "write_plots", "write_outputs"]

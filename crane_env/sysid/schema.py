@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from crane_env.model.parameters import CraneParameters, OperatingPoint
+from crane_env.model.parameters import G_DEFAULT, CraneParameters, OperatingPoint
 
 CAMPAIGN_FILE = "campaign.toml"
 EXCITATIONS = ("lift_off", "set_down", "emergency_stop", "free_decay", "maneuver")
@@ -25,6 +25,8 @@ DRIVE_COLUMNS = ("gamma", "gamma_dot", "x_tr", "x_tr_dot", "l", "l_dot")
 IMU_COLUMNS = tuple(
     f"{s}_{k}_{a}" for s in ("jib", "tower") for k in ("gyro", "acc") for a in "xyz"
 )
+GYRO_COLUMNS = tuple(c for c in IMU_COLUMNS if "_gyro_" in c)
+ACC_COLUMNS = tuple(c for c in IMU_COLUMNS if "_acc_" in c)
 REQUIRED_COLUMNS = ("t", *DRIVE_COLUMNS, *IMU_COLUMNS)
 CMD_COLUMNS = ("gamma_ddot_cmd", "x_tr_ddot_cmd", "l_ddot_cmd")
 SWAY_COLUMNS = ("sway_x", "sway_y")
@@ -48,6 +50,93 @@ EXPERIMENT_REQUIRED_KEYS = {
     "trolley_position": float,
 }
 EXPERIMENT_OPTIONAL_KEYS = {"slewing_speed": float, "description": str}
+
+
+#: What :func:`~crane_env.sysid.campaign.read_campaign` does with values beyond the limits.
+OUTLIER_MODES = ("error", "flag")
+
+# ----------------------------------------------------- plausibility limits
+#: [rad/s] |angular rate| of an IMU: slewing and structural vibration stay far below 1 rad/s.
+GYRO_LIMIT = 10.0
+#: [m/s^2] |specific force| of an IMU: gravity plus vibration stays far below 5 g.
+ACC_LIMIT = 5.0 * G_DEFAULT
+#: [rad] |rope angle|: a rope under tension hangs below the trolley.
+SWAY_LIMIT = math.pi / 2
+#: Drive speeds up to this factor times the data sheet's ``max_speed``.
+SPEED_FACTOR = 2.0
+#: Commanded accelerations up to this factor times the data sheet's largest
+#: acceleration of the drive (``max_acceleration`` or ``emergency_deceleration``).
+ACCELERATION_FACTOR = 2.0
+#: [m] Encoder bias and noise allowed on the trolley and rope positions.
+POSITION_MARGIN = 1.0
+
+
+@dataclass(frozen=True)
+class ColumnLimit:
+    """Plausibility limit of a CSV column group: ``low <= value <= high``, SI units.
+
+    A value beyond it is physically impossible for the crane (a sensor fault or
+    a unit error), not a measurement; ``reason`` says why in one line.
+    """
+
+    group: str
+    columns: tuple[str, ...]
+    low: float  # [SI unit of the columns]
+    high: float  # [SI unit of the columns]
+    unit: str
+    reason: str
+    low_open: bool = False  # the value must exceed ``low`` (not equal it)
+
+    def violated(self, v: np.ndarray) -> np.ndarray:
+        """Boolean mask of the values outside the limit."""
+        below = v <= self.low if self.low_open else v < self.low
+        return below | (v > self.high)
+
+    def describe(self) -> str:
+        """The interval, e.g. ``(0, 31] m``."""
+        return f"{'(' if self.low_open else '['}{self.low:.6g}, {self.high:.6g}] {self.unit}"
+
+
+def column_limits(params: CraneParameters | None = None) -> tuple[ColumnLimit, ...]:
+    """The plausibility limits of the CSV columns.
+
+    The sensor limits are fixed numbers; the drive limits come from the data
+    sheet (``params``) and are left out without one. ``gamma`` has no limit:
+    the slewing ring turns without end.
+    """
+    out = [
+        ColumnLimit("gyro", GYRO_COLUMNS, -GYRO_LIMIT, GYRO_LIMIT, "rad/s",
+                    "slewing and vibration of the structure stay far below 1 rad/s"),
+        ColumnLimit("acc", ACC_COLUMNS, -ACC_LIMIT, ACC_LIMIT, "m/s^2",
+                    "gravity plus vibration of the structure stays far below 5 g"),
+        ColumnLimit("sway", SWAY_COLUMNS, -SWAY_LIMIT, SWAY_LIMIT, "rad",
+                    "a rope under tension hangs below the trolley"),
+    ]  # fmt: skip
+    if params is None:
+        out.append(ColumnLimit("rope_length", ("l",), 0.0, math.inf, "m",
+                               "a rope has a positive length", low_open=True))  # fmt: skip
+        return tuple(out)
+    drives = (("slewing", "gamma", "rad/s", "rad/s^2"), ("trolley", "x_tr", "m/s", "m/s^2"),
+              ("hoist", "l", "m/s", "m/s^2"))  # fmt: skip
+    for name, col, v_unit, a_unit in drives:
+        d = getattr(params, name)
+        v = SPEED_FACTOR * d.max_speed
+        out.append(ColumnLimit(f"{name}_speed", (f"{col}_dot",), -v, v, v_unit,
+                               f"the {name} drive cannot run at {SPEED_FACTOR:g} x its "
+                               f"max_speed {d.max_speed:g} {v_unit}"))  # fmt: skip
+        a_max = max(d.max_acceleration, np.nan_to_num(d.emergency_deceleration))
+        a = ACCELERATION_FACTOR * a_max
+        out.append(ColumnLimit(f"{name}_command", (f"{col}_ddot_cmd",), -a, a, a_unit,
+                               f"the {name} drive cannot accelerate at {ACCELERATION_FACTOR:g}"
+                               f" x its largest acceleration {a_max:g} {a_unit}"))  # fmt: skip
+    m = POSITION_MARGIN
+    out.append(ColumnLimit("trolley_position", ("x_tr",), -m, params.l_j + m, "m",
+                           f"the trolley runs on the {params.l_j:g} m jib "
+                           f"(+ {m:g} m for encoder bias)"))  # fmt: skip
+    out.append(ColumnLimit("rope_length", ("l",), 0.0, params.hoist.max_position + m, "m",
+                           f"the drum holds {params.hoist.max_position:g} m of rope "
+                           f"(+ {m:g} m for encoder bias)", low_open=True))  # fmt: skip
+    return tuple(out)
 
 
 class CampaignError(ValueError):
@@ -202,6 +291,10 @@ class Campaign:
     experiments: list[Experiment]
     description: str = ""
     path: str = ""  # campaign directory ("" for one built in memory)
+    #: Values beyond the limits that ``read_campaign(..., outliers="flag")`` let
+    #: through, one line each: file, experiment id, key or column, rows, value,
+    #: limit, and what the reader did.
+    flags: list[str] = field(default_factory=list)
 
     def experiment(self, exp_id: str) -> Experiment:
         """The experiment with id ``exp_id``."""
@@ -253,6 +346,8 @@ __all__ = [
     "Campaign", "CampaignError", "Experiment", "Sensor", "find_gaps", "gap_segments",
     "EXCITATIONS", "SENSORS", "REQUIRED_COLUMNS", "OPTIONAL_COLUMNS", "ALL_COLUMNS",
     "IMU_COLUMNS", "DRIVE_COLUMNS", "CMD_COLUMNS", "SWAY_COLUMNS", "GAP_FACTOR",
+    "GYRO_COLUMNS", "ACC_COLUMNS", "OUTLIER_MODES", "GYRO_LIMIT", "ACC_LIMIT", "SWAY_LIMIT",
+    "SPEED_FACTOR", "ACCELERATION_FACTOR", "POSITION_MARGIN", "ColumnLimit", "column_limits",
     "CAMPAIGN_FILE", "TOP_REQUIRED_KEYS", "TOP_OPTIONAL_KEYS", "SENSOR_KEYS",
     "EXPERIMENT_REQUIRED_KEYS", "EXPERIMENT_OPTIONAL_KEYS",
 ]  # fmt: skip

@@ -191,12 +191,17 @@ def finding_entry(dg: DiagnosisState, f: dict) -> dict:
         f"{ho['before']:.3g} to {ho['after']:.3g} (chi2 {ho['chi2_before']:.1f} -> "
         f"{ho['chi2_after']:.1f}, threshold {ho['threshold_delta_chi2']:.1f})"
     )
-    return {
+    out = {
         "effect": f["effect"], "parameters": params,
         "held_out": {"before": ho["before"], "after": ho["after"],
                      "relative_gain": ho["relative_gain"]},
         "evidence": evidence,
     }  # fmt: skip
+    if "joint_calibration" in f:  # the stiffnesses fitted with it, and what trades off
+        out["joint_calibration"] = f["joint_calibration"]
+        out["correlation"] = f.get("correlation", {})
+        out["profile"] = f.get("profile", [])
+    return out
 
 
 # ======================================================= fan-out task

@@ -36,7 +36,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve
+from numpy.lib.stride_tricks import sliding_window_view
+from scipy.linalg import block_diag, cho_factor, cho_solve
 from scipy.optimize import least_squares
 from scipy.signal import find_peaks
 
@@ -143,15 +144,22 @@ def _pencil_basis(y: np.ndarray, order: int, pencil: int | None = None) -> np.nd
     Y = np.asarray(y, dtype=float)
     if Y.ndim == 1:
         Y = Y[:, None]
-    n = Y.shape[0]
+    n, m = Y.shape
     L = min(n // 3, 250) if pencil is None else int(pencil)
     if not order < L < n - order:
         raise ValueError(f"pencil parameter {L} must lie between order {order} and n - order")
-    idx = np.arange(n - L)[:, None] + np.arange(L + 1)[None, :]
-    H = np.vstack([Y[idx, c] for c in range(Y.shape[1])])  # block Hankel ((n-L) m, L+1)
     # Right singular vectors = eigenvectors of the Gram matrix H^T H (much cheaper than the
     # SVD of the tall H; the squared condition number is harmless for the dominant subspace).
-    w, V = np.linalg.eigh(H.T @ H)
+    # H has the rows Y[r : r + L + 1, c], r < N = n - L, so (H^T H)[i, i + d] is the sum over
+    # s = i .. i + N - 1 of the lag products c[s, d] = Y[s] . Y[s + d]: one sum, then updates.
+    N = n - L
+    c = np.einsum("sc,scd->sd", Y, sliding_window_view(np.vstack([Y, np.zeros((L, m))]), L + 1,
+                                                      axis=0))  # fmt: skip
+    D = c[:N].sum(axis=0) + np.vstack([np.zeros(L + 1), np.cumsum(c[N:n] - c[:L], axis=0)])
+    i, j = np.triu_indices(L + 1)
+    G = np.empty((L + 1, L + 1))
+    G[i, j] = G[j, i] = D[i, j - i]
+    w, V = np.linalg.eigh(G)
     return V[:, np.argsort(w)[::-1]]
 
 
@@ -176,33 +184,111 @@ def _oscillatory(s: np.ndarray, fmin: float, fmax: float, zeta_max: float) -> np
 
 def _basis(t: np.ndarray, sig: np.ndarray, om: np.ndarray, offset: bool) -> np.ndarray:
     """Design matrix (n, 2K [+1]) of the damped cos/sin pairs [and the offset]."""
+    K = len(sig)
     e = np.exp(-np.outer(t, sig))
     ph = np.outer(t, om)
-    cols = [e * np.cos(ph), e * np.sin(ph)]
-    B = np.empty((len(t), 2 * len(sig)))
-    B[:, 0::2] = cols[0]
-    B[:, 1::2] = cols[1]
+    B = np.empty((len(t), 2 * K + int(offset)))
+    np.multiply(e, np.cos(ph), out=B[:, 0 : 2 * K : 2])
+    np.multiply(e, np.sin(ph), out=B[:, 1 : 2 * K : 2])
     if offset:
-        B = np.hstack([B, np.ones((len(t), 1))])
+        B[:, -1] = 1.0
     return B
 
 
-def _linear_amplitudes(
-    t: np.ndarray, Y: np.ndarray, sig: np.ndarray, om: np.ndarray, offset: bool
-) -> tuple[np.ndarray, np.ndarray]:
-    B = _basis(t, sig, om, offset)
-    # Normal equations with column scaling (fast); least squares by SVD if ill-conditioned.
-    d = 1.0 / np.maximum(np.sqrt(np.einsum("ij,ij->j", B, B)), 1e-300)
-    Bs = B * d
-    G = Bs.T @ Bs
-    try:
-        c, low = cho_factor(G, check_finite=False)
-        if np.min(np.abs(np.diag(c))) ** 2 < 1e-10 * np.max(np.abs(np.diag(c))) ** 2:
-            raise np.linalg.LinAlgError
-        coef = cho_solve((c, low), Bs.T @ Y, check_finite=False) * d[:, None]
-    except np.linalg.LinAlgError:
-        coef = np.linalg.lstsq(B, Y, rcond=None)[0]
-    return coef, Y - B @ coef
+class VariableProjection:
+    """Variable projection at one pole set: amplitudes, residual, and its Jacobian.
+
+    For ``r = Y - B(theta) B^+ Y`` (all channels, column-major) the Jacobian over
+    ``theta = [sigma_1, omega_1, ...]`` is Golub and Pereyra's
+    ``dr/dtheta_j = -P_perp (dB/dtheta_j) c - (B^+)^T (dB/dtheta_j)^T r``, with
+    ``P_perp = I - B B^+`` and ``c`` the amplitudes. Each theta_j moves one cos/sin
+    pair, so ``dB/dtheta_j`` is two columns of ``t B``. ``B^+`` comes from the
+    normal equations of the column-scaled basis (Cholesky), or from its SVD when
+    those are ill-conditioned (as :func:`numpy.linalg.lstsq` would).
+    """
+
+    def __init__(self, t: np.ndarray, Y: np.ndarray, theta: np.ndarray, offset: bool) -> None:
+        self.theta = np.array(theta, dtype=float)
+        self.t = t
+        self.B = B = _basis(t, self.theta[0::2], self.theta[1::2], offset)
+        self.d = d = 1.0 / np.maximum(np.sqrt(np.einsum("ij,ij->j", B, B)), 1e-300)
+        self.Bs = Bs = B * d
+        G = Bs.T @ Bs
+        try:
+            c, low = cho_factor(G, check_finite=False)
+            if np.min(np.abs(np.diag(c))) ** 2 < 1e-10 * np.max(np.abs(np.diag(c))) ** 2:
+                raise np.linalg.LinAlgError
+            self.cho, self.svd = (c, low), None
+            coef = cho_solve(self.cho, Bs.T @ Y, check_finite=False) * d[:, None]
+        except np.linalg.LinAlgError:
+            U, S, Vt = np.linalg.svd(Bs, full_matrices=False)
+            k = S > S[0] * np.finfo(float).eps * max(Bs.shape)
+            self.cho, self.svd = None, (U[:, k], S[k], Vt[k])
+            coef = np.linalg.lstsq(B, Y, rcond=None)[0]
+        self.coef = coef
+        self.r = Y - B @ coef
+        self._reduced: tuple[np.ndarray, np.ndarray] | None = None
+
+    def _tb(self) -> tuple[np.ndarray, np.ndarray]:
+        """``t B`` (n, 2K) and blocks (2K, m, 2K): d(model_c)/d(theta) = (t B) blocks[:, c]."""
+        K = len(self.theta) // 2
+        m = self.coef.shape[1]
+        a, b = self.coef[0 : 2 * K : 2], self.coef[1 : 2 * K : 2]  # (K, m)
+        blocks = np.zeros((2 * K, m, 2 * K))
+        k = np.arange(K)
+        # d/dsigma_k = -(a t e cos + b t e sin); d/domega_k = b t e cos - a t e sin
+        blocks[2 * k, :, 2 * k], blocks[2 * k + 1, :, 2 * k] = -a, -b
+        blocks[2 * k, :, 2 * k + 1], blocks[2 * k + 1, :, 2 * k + 1] = b, -a
+        return self.t[:, None] * self.B[:, : 2 * K], blocks
+
+    def model_derivatives(self) -> np.ndarray:
+        """(m n, 2K): d(model)/d(theta) at fixed amplitudes, rows channel by channel."""
+        tB, blocks = self._tb()
+        out = np.matmul(tB, blocks.transpose(1, 0, 2))  # (m, n, 2K)
+        return out.reshape(-1, blocks.shape[0])
+
+    def factors(self) -> tuple[np.ndarray, np.ndarray]:
+        """``A`` (n, p) and ``X`` (m, p, 2K): the Jacobian of channel c is ``A X[c]``."""
+        tB, blocks = self._tb()
+        K2, m = blocks.shape[0], blocks.shape[1]
+        S = tB.T @ self.r  # (2K, m): [t e cos . r, t e sin . r] per pole
+        V = np.zeros((self.B.shape[1], m, K2))  # (dB/dtheta)^T r, channel by channel
+        k = np.arange(K2 // 2)
+        V[2 * k, :, 2 * k], V[2 * k + 1, :, 2 * k] = -S[0::2], -S[1::2]
+        V[2 * k, :, 2 * k + 1], V[2 * k + 1, :, 2 * k + 1] = -S[1::2], S[0::2]
+        V = V.reshape(-1, m * K2) * self.d[:, None]
+        flat = blocks.reshape(K2, m * K2)
+        if self.cho is not None:  # P_perp U = U - Bs G^-1 Bs^T U, (B^+)^T v = Bs G^-1 (d v)
+            A = self.Bs
+            W = cho_solve(self.cho, (A.T @ tB) @ flat - V, check_finite=False)
+        else:  # the same with Bs = Q diag(sv) Vt
+            A, sv, Vt = self.svd
+            W = (A.T @ tB) @ flat - (Vt @ V) / sv[:, None]
+        # J_c = A W_c - (t B) blocks_c = [A, t B] [W_c; -blocks_c]
+        X = np.concatenate([W.reshape(-1, m, K2), -blocks]).transpose(1, 0, 2)
+        return np.hstack([A, tB]), X
+
+    def jacobian(self) -> np.ndarray:
+        """(m n, 2K) Jacobian of the residual vector ``r.ravel(order="F")``."""
+        A, X = self.factors()
+        return np.matmul(A, X).reshape(-1, X.shape[2])
+
+    def reduced(self) -> tuple[np.ndarray, np.ndarray]:
+        """Residual and Jacobian on ``m (p + 1)`` rows with the ``|r|``, ``J^T r`` and
+        ``J^T J`` of the full ones, so Levenberg-Marquardt takes the same steps.
+
+        With ``[A, r] = Q [[R, g], [0, T]]`` (QR, r: one column per channel) the rows of
+        channel c are ``[g_c; |T_c|]`` and ``[R X_c; 0]``.
+        """
+        if self._reduced is None:
+            A, X = self.factors()
+            p, m, K2 = A.shape[1], X.shape[0], X.shape[2]
+            R = np.zeros((p + m, p + m))  # zero rows where there are fewer samples
+            R[: min(len(A), p + m)] = np.linalg.qr(np.hstack([A, self.r]), mode="r")
+            f = np.vstack([R[:p, p:], np.linalg.norm(R[p:, p:], axis=0)]).T.ravel()
+            J = np.concatenate([np.matmul(R[:p, :p], X), np.zeros((m, 1, K2))], axis=1)
+            self._reduced = f, J.reshape(-1, K2)
+        return self._reduced
 
 
 def select_order(
@@ -239,8 +325,7 @@ def select_order(
     ts = t[seg]
     dt = float(np.median(np.diff(ts)))
     fmax = 0.5 / dt if fmax is None else fmax
-    n_all = Y.size
-    m = Y.shape[1]
+    n_all, m = Y.size, Y.shape[1]
     Yc = Y - Y.mean(axis=0) if offset else Y
     rss0 = float(np.sum(Yc**2))
     best = (n_all * math.log(rss0 / n_all + 1e-300) + m * math.log(n_all), np.zeros(0, complex))
@@ -258,8 +343,8 @@ def select_order(
         if len(s) == 0:
             continue
         s = s[np.argsort(np.abs(s))]
-        _, r = _linear_amplitudes(t - t[0], Y, -s.real, s.imag, offset)
-        rss = float(np.sum(r**2))
+        theta = np.column_stack([-s.real, s.imag]).ravel()
+        rss = float(np.sum(VariableProjection(t - t[0], Y, theta, offset).r ** 2))
         p = 2 * len(s) + 2 * len(s) * m + (m if offset else 0)
         b = n_all * math.log(rss / n_all + 1e-300) + p * math.log(n_all)
         bic[len(s)] = min(b, bic.get(len(s), np.inf))
@@ -354,6 +439,7 @@ def fit_damped_sinusoids(
     covariance: str = "ls",
     weights: np.ndarray | None = None,
     hac_lags: int | None = None,
+    jacobian: str = "analytic",
 ) -> SinusoidFit:
     """Nonlinear least squares refinement of damped sinusoids with uncertainties.
 
@@ -375,11 +461,18 @@ def fit_damped_sinusoids(
     weights
         Per-channel weights (m,) (default: 1 / residual std of a first pass,
         so each channel counts by its own noise level).
+    jacobian
+        Jacobian of the variable-projection residual for the Levenberg-Marquardt
+        iteration: ``"analytic"`` (:class:`VariableProjection`) or ``"2-point"``
+        (forward differences, 2K residual evaluations per iteration: a slower
+        cross-check that converges to the same minimum).
 
     Returns
     -------
     SinusoidFit
     """
+    if jacobian not in ("analytic", "2-point"):
+        raise ValueError(f"jacobian must be 'analytic' or '2-point', got {jacobian!r}")
     t = np.asarray(t, dtype=float)
     Y = np.asarray(y, dtype=float)
     if Y.ndim == 1:
@@ -395,48 +488,38 @@ def fit_damped_sinusoids(
         res = Y - (coef if offset else 0.0)
         return SinusoidFit([], np.zeros(0), np.zeros(0), coef, np.zeros((0, 0)), res,
                            res.std(axis=0), t0)  # fmt: skip
-    if weights is None:
-        w = 1.0 / np.maximum(Y.std(axis=0), 1e-300)
-        passes = 2
-    else:
-        w = np.asarray(weights, dtype=float)
-        passes = 1
-    theta = np.empty(2 * K)
-    theta[0::2] = -poles.real
-    theta[1::2] = poles.imag
+    passes = 2 if weights is None else 1
+    w = 1.0 / np.maximum(Y.std(axis=0), 1e-300) if weights is None else np.asarray(weights, float)
+    theta = np.column_stack([-poles.real, poles.imag]).ravel()
     success = True
     for _ in range(passes):
         Yw = Y * w
+        last: list[VariableProjection] = []
 
-        def resid(th: np.ndarray, Yw: np.ndarray = Yw) -> np.ndarray:
-            _, r = _linear_amplitudes(tt, Yw, th[0::2], th[1::2], offset)
-            return r.ravel(order="F")
+        def at(th: np.ndarray, Yw: np.ndarray = Yw, last: list = last) -> VariableProjection:
+            if not (last and np.array_equal(last[0].theta, th)):
+                last[:] = [VariableProjection(tt, Yw, th, offset)]
+            return last[0]
 
-        sol = least_squares(resid, theta, x_scale="jac", method="lm",
-                            xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=400)  # fmt: skip
+        if jacobian == "analytic":
+            fun, jac = (lambda th: at(th).reduced()[0]), (lambda th: at(th).reduced()[1])
+        else:
+            fun, jac = (lambda th: at(th).r.ravel(order="F")), jacobian
+        sol = least_squares(fun, theta, jac=jac, x_scale="jac", method="lm", xtol=1e-12,
+                            ftol=1e-12, gtol=1e-12, max_nfev=400)  # fmt: skip
         success = success and sol.status > 0
         theta = sol.x.copy()
         theta[1::2] = np.abs(theta[1::2])  # cos/sin pair: the sign of omega is arbitrary
-        _, r = _linear_amplitudes(tt, Y, theta[0::2], theta[1::2], offset)
         if weights is None:
+            r = VariableProjection(tt, Y, theta, offset).r
             w = 1.0 / np.maximum(r.std(axis=0), 1e-300)
     sig, om = theta[0::2], theta[1::2]
-    Yw = Y * w
-    coef_w, rw = _linear_amplitudes(tt, Yw, sig, om, offset)
+    pr = VariableProjection(tt, Y * w, theta, offset)
+    coef_w, rw = pr.coef, pr.r
     # Full Jacobian of the weighted model over [sigma, omega pairs, coef (column-major)].
-    B = _basis(tt, sig, om, offset)
-    nb = B.shape[1]
+    nb = pr.B.shape[1]
     p = 2 * K + nb * m
-    J = np.zeros((n * m, p))
-    e = np.exp(-np.outer(tt, sig))
-    c, s = np.cos(np.outer(tt, om)), np.sin(np.outer(tt, om))
-    for ch in range(m):
-        rows = slice(ch * n, (ch + 1) * n)
-        a, b = coef_w[0 : 2 * K : 2, ch], coef_w[1 : 2 * K : 2, ch]
-        yk = e * (a * c + b * s)  # (n, K)
-        J[rows, 0 : 2 * K : 2] = -tt[:, None] * yk
-        J[rows, 1 : 2 * K : 2] = tt[:, None] * e * (-a * s + b * c)
-        J[rows, 2 * K + ch * nb : 2 * K + (ch + 1) * nb] = B
+    J = np.hstack([pr.model_derivatives(), block_diag(*[pr.B] * m)])
     rv = rw.ravel(order="F")
     dof = max(1, n * m - p)
     JtJ = J.T @ J

@@ -17,21 +17,20 @@ from crane_env.sysid.schema import Experiment
 
 FREQ_FLOOR = 0.003  # relative model-error floor of a frequency [-]
 DAMPING_FLOOR_ABS = 1e-3  # absolute floor of a damping ratio [-]
-DAMPING_FLOOR_REL = 0.05  # relative floor of a model damping ratio [-]
+DAMPING_FLOOR_REL = 0.25  # relative floor of a model damping ratio [-] (see below)
+#: Damping ratios identified from free decays scatter by tens of per cent between records
+#: of one mode (noise over the few periods a damped structural mode lasts, close modes,
+#: amplitude dependence): the relative floor is a quarter of the model's ratio.
 REPLAY_FLOOR = 0.05  # relative model-error floor of a replayed signal [-]
 MATCH_GATE = 0.03  # estimates further than this from a model mode are not scored [-]
 DIAG_GATE = 0.15  # ... and not shown in the frequency diagnostics [-]
+#: eq. (54): estimates re-matched at the calibrated model within this (two MATCH_GATEs) [-]
+REMATCH_GATE = 0.06
 MIN_SNR = 10.0
 SIGNIFICANCE = 0.999
 UNEXPLAINED_FACTOR = 1.5
 MIN_GAIN = 0.10  # smallest relative held-out gain of an accepted extension
 OUTLIER = 5.0  # a normalised residual counts at most this much in the held-out chi2
-#: joint calibration <-> frequency-extension refit passes, at most. One: further passes can
-#: walk along the c_slew / c_tz valley away from the truth (seed survey,
-#: benchmarks/identify_seeds.py, slewing_compliance seed 41 with eq. (54) weighted by a
-#: 0.3 % floor: c_slew 1.25 x after one pass, 2 x after ten).
-MAX_ALTERNATIONS = 1
-ALTERNATION_TOL = 0.01  # ... or until the extension's parameters move less than this (log) [-]
 NOMINAL_TOKEN = -1  # cache token of the nominal parameters (DiagnosisState.using)
 #: eq. (54) in the diagnosis: robust, like the extension fits (a mistaken estimate, e.g. a
 #: nonlinear combination frequency next to a structural mode, must not pull the stiffnesses)

@@ -195,7 +195,7 @@ def test_identify_on_ray_equals_serial(ray_local, tmp_path, monkeypatch):
     from crane_env.sysid.virtual import hidden_effect_campaign
 
     camp = tmp_path / "campaign"
-    hidden_effect_campaign(camp, 3, ("drive_lag",))
+    hidden_effect_campaign(camp, 3, ("drive_lag",), ideal=True)
     serial = identify(camp)
     assert [f["effect"] for f in serial.report["findings"]] == ["drive_lag"]
     stages = []

@@ -34,13 +34,14 @@ def test_energy_conserved_over_ten_minutes(params, kinematics):
     assert drift[600] < 15 * max(drift[60], 1e-12)
 
 
-def test_identify_24_experiments_names_both_hidden_effects():
-    """The README's diagnosis benchmark: 24 experiments, two hidden damping effects."""
+def test_identify_24_experiments_names_the_slewing_gear():
+    """The README's diagnosis benchmark: 24 realistic experiments, a slewing gear hidden."""
     from benchmarks.bench_identify import bench_identify
 
     res = bench_identify(24)
     assert res["verdict"] == "explained"
-    assert set(res["findings"]) == {"structural_damping", "pendulum_damping"}
+    assert res["findings"] == ["slewing_compliance"]
+    assert abs(res["c_slew"] / res["c_slew_true"] - 1) < 0.2
 
 
 def test_rigid_limit_simulation_with_stable_step(params):

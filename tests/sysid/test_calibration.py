@@ -70,7 +70,7 @@ def test_from_virtual_campaign(tmp_path, params):
         tmp_path / "c", seed=2, grid={"payload": (600.0, 1000.0), "trolley": (25.0,),
         "rope": (15.0,)}, excitations=("lift_off", "free_decay"), duration=12.0,
         stiffness_factors={"c_tz": 0.8, "c_jy": 1.2}, damping={"structural": 0.02},
-        free_decay_energy=(1.0, 20.0),
+        free_decay_energy=(1.0, 20.0), ideal=True,
     )  # fmt: skip
     ms = campaign_measurements(vc.campaign)
     r = calibrate(vc.campaign.load_parameters(), ms)

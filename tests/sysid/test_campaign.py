@@ -78,7 +78,8 @@ def test_gaps_reported_nothing_dropped(vc):
 
 def test_virtual_physics(tmp_path):
     vc = make_campaign(tmp_path / "clean", seed=0, grid=GRID, duration=4.0, noise=0, bias=0,
-                       excitations=("lift_off", "emergency_stop", "maneuver"))  # fmt: skip
+                       excitations=("lift_off", "emergency_stop", "maneuver"),
+                       ideal=True)  # fmt: skip
     lift, stop, man = vc.campaign.experiments
     p = vc.params
     g = p.g

@@ -107,7 +107,7 @@ def damped_campaign(tmp_path_factory):
         tmp_path_factory.mktemp("est") / "c", seed=0, grid={"payload": (600.0,),
         "trolley": (30.0,), "rope": (15.0,)}, excitations=("lift_off", "set_down", "free_decay"),
         damping={"structural": 0.02, "pendulum": 0.005}, duration=16.0,
-        free_decay_energy=(1.0, 20.0), gaps=1,
+        free_decay_energy=(1.0, 20.0), gaps=1, ideal=True,
     )  # fmt: skip
 
 

@@ -33,7 +33,7 @@ from crane_env.sysid.virtual import HIDDEN_RANGES, hidden_effect_campaign, make_
 
 def hidden_campaign(path, seed: int, names: tuple[str, ...]):
     """The acceptance test's campaign (:func:`crane_env.sysid.virtual.hidden_effect_campaign`)."""
-    return hidden_effect_campaign(path, seed, names)
+    return hidden_effect_campaign(path, seed, names, ideal=True)
 
 
 def _check_found(report: dict, effects: dict) -> None:
@@ -216,7 +216,7 @@ def test_no_hidden_effect_gives_none_via_cli(tmp_path):
         raise AssertionError(f"non-finite number {token} in report.json")
 
     rep = json.loads((out / "report.json").read_text(), parse_constant=no_nan)
-    assert set(rep) == {"verdict", "findings", "base"}
+    assert set(rep) == {"verdict", "findings", "partial", "base"}
     assert rep["verdict"] == "none" and rep["findings"] == []
     base = rep["base"]
     assert base["held_out"]["chi2"] <= base["held_out"]["chi2_limit"]
@@ -227,14 +227,16 @@ def test_no_hidden_effect_gives_none_via_cli(tmp_path):
         assert s in md
     pngs = {p.name for p in (out / "plots").iterdir()}
     assert {"frequency_errors.png", "damping.png", "figure4_trolley.png"} <= pngs
-    assert any(p.startswith("replay_") for p in pngs)
+    ids = base["split"]["calibration"] + base["split"]["held_out"]
+    assert {f"experiment_{i}.png" for i in ids} <= pngs  # spectra and replays per experiment
     assert not [p for p in (out / "plots").iterdir() if p.name.startswith(".")]  # atomic
 
 
 # =============================================================== malformed
 def test_malformed_campaigns(tmp_path):
     vc = make_campaign(tmp_path / "c", seed=5, grid={"payload": (600.0,), "trolley": (20.0,),
-                       "rope": (10.0,)}, excitations=("free_decay",), duration=10.0)  # fmt: skip
+                       "rope": (10.0,)}, excitations=("free_decay",), duration=10.0,
+                       ideal=True)  # fmt: skip
     with pytest.raises(IdentificationError, match="at least 2"):
         identify(vc.path)
     with pytest.raises(FileNotFoundError):
