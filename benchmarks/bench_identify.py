@@ -1,6 +1,8 @@
 """Benchmark of ``crane-env identify``: write and diagnose a realistic virtual campaign.
 
-Run: ``python -m benchmarks.bench_identify [N]`` from a source checkout; prints one
+Run: ``python -m benchmarks.bench_identify [N] [--figure=PATH]`` from a source checkout
+(``--figure=PATH``: also the diagnosis' figure of the emergency stop with the lightest
+payload, the README's figure); prints one
 JSON object (see README, "Benchmarks"): seconds to write an ``N``-experiment
 realistic virtual campaign (default 24: the field plan of
 :func:`crane_env.sysid.virtual.hidden_effect_campaign`, 50 s records, noise and
@@ -21,8 +23,12 @@ from crane_env.sysid.diagnosis import identify
 from crane_env.sysid.virtual import hidden_effect_campaign
 
 
-def bench_identify(n_experiments: int = 24, seed: int = 0) -> dict:
-    """Seconds to write and to diagnose an ``n_experiments`` realistic campaign."""
+def bench_identify(n_experiments: int = 24, seed: int = 0, figure: str | None = None) -> dict:
+    """Seconds to write and to diagnose an ``n_experiments`` realistic campaign.
+
+    ``figure``: write :func:`crane_env.sysid.figures.experiment_figure` of the emergency
+    stop with the lightest payload there (PNG, atomic).
+    """
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         vc, hidden = hidden_effect_campaign(Path(tmp) / "c", seed, ("slewing_compliance",),
@@ -30,6 +36,8 @@ def bench_identify(n_experiments: int = 24, seed: int = 0) -> dict:
         t1 = time.perf_counter()
         res = identify(vc.path)
         t2 = time.perf_counter()
+        if figure is not None:
+            write_figure(res, figure)
     found = {f["effect"]: f["parameters"] for f in res.report["findings"]}
     c_slew = found.get("slewing_compliance", {}).get("c_slew", {}).get("value")
     return {"n_experiments": n_experiments, "campaign_seconds": t1 - t0,
@@ -38,6 +46,26 @@ def bench_identify(n_experiments: int = 24, seed: int = 0) -> dict:
             "c_slew_true": hidden["slewing_compliance"]["c_slew"]}  # fmt: skip
 
 
+def write_figure(res, path: str) -> None:
+    """The experiment figure of the lightest-payload emergency stop of ``res``."""
+    import io
+
+    from crane_env.modal.plots import pyplot
+    from crane_env.sysid.figures import experiment_figure
+    from crane_env.util.atomic import atomic_write_bytes
+
+    exps = [e for e in res.diagnosis.campaign.experiments if e.excitation == "emergency_stop"]
+    eid = min(exps, key=lambda e: (e.payload_mass, e.id)).id
+    plt = pyplot()
+    fig = experiment_figure(res, eid, plt)
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=90, format="png")
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+
+
 if __name__ == "__main__":
-    n = int(sys.argv[1]) if len(sys.argv) > 1 else 24
-    print(json.dumps(bench_identify(n), indent=2))
+    args = [a for a in sys.argv[1:] if not a.startswith("--figure")]
+    fig = next((a.split("=", 1)[1] for a in sys.argv[1:] if a.startswith("--figure=")), None)
+    n = int(args[0]) if args else 24
+    print(json.dumps(bench_identify(n, figure=fig), indent=2))

@@ -289,6 +289,7 @@ def calibrate(
     loss: str = "linear",
     f_scale: float = 1.0,
     extra: Mapping[str, tuple[float, float, float]] | None = None,
+    assignment: str = "kind",
 ) -> CalibrationResult:
     """Calibrate structural stiffness factors to measured frequencies (eq. 54).
 
@@ -328,6 +329,13 @@ def calibrate(
         trades off with a stiffness (a slewing-gear spring in series with the
         tower's torsion) is only separated from it when both are fitted together;
         the covariance carries their correlation.
+    assignment
+        ``"kind"``: each measurement follows the model mode of the kind it was
+        matched to at the start (continued by frequency where two modes veer);
+        ``"nearest"``: at every evaluation it takes the nearest structural mode of
+        its direction, so that a measurement handed to the wrong structural mode at
+        a start far from the solution (a crane 20 % off its data sheet) moves to its
+        own as the fit approaches it.
     loss, f_scale
         Loss of ``scipy.optimize.least_squares`` on the weighted residuals (default
         least squares; e.g. ``"soft_l1"`` with ``f_scale`` a few standard errors
@@ -347,6 +355,8 @@ def calibrate(
     unknown = set(names) - set(STIFFNESS_NAMES)
     if unknown:
         raise CalibrationError(f"unknown stiffness name(s) {sorted(unknown)}; {STIFFNESS_NAMES}")
+    if assignment not in ("kind", "nearest"):
+        raise CalibrationError(f"assignment must be 'kind' or 'nearest', got {assignment!r}")
     if method not in ("frequency", "determinant"):
         raise CalibrationError(f"method must be 'frequency' or 'determinant', got {method!r}")
     factory = CraneModel if model_factory is None else model_factory
@@ -432,7 +442,9 @@ def calibrate(
             res = _modal(p, meas[js[0]], factory)
             results.append((js, res))
             for j in js:
-                f[j] = res.frequency_hz[_continued(res, meas[j], kind_of[j])]
+                i = (_nearest(res, meas[j], STRUCTURAL_KINDS) if assignment == "nearest"
+                     else _continued(res, meas[j], kind_of[j]))  # fmt: skip
+                f[j] = res.frequency_hz[i]
         return f, results
 
     def residual(k: np.ndarray, free: np.ndarray, kfix: np.ndarray) -> np.ndarray:

@@ -130,13 +130,15 @@ def joint_fit(dg: DiagnosisState, name: str, fixed: dict, start: dict,
     slewing-gear spring with the tower's torsion) is separated from that stiffness
     by the modes that only the mechanism has (the gear's own mode) and by the
     operating points, and the covariance carries their correlation. Estimates are
-    matched at the data sheet's stiffnesses with the extension at ``start`` (see
-    :func:`joint_calibration`), then re-matched at the result until the matched
-    set settles. Returns the :class:`~crane_env.sysid.calibration.CalibrationResult`
+    matched with the extension at ``start`` at the stiffnesses where that start was
+    found (``x0``: the base calibration's factors, None: the data sheet's), then
+    re-matched at the result within ``REMATCH_GATE`` until the matched set settles
+    (a wide gate hands estimates of a stiffness 20 % off to the wrong mode, hundreds
+    of standard errors away). Returns the :class:`~crane_env.sysid.calibration.CalibrationResult`
     (``extra`` holds the main parameter) or None.
     """
     from crane_env.modal.analysis import modal_analysis
-    from crane_env.sysid.calibration import CalibrationError, calibrate
+    from crane_env.sysid.calibration import STIFFNESS_NAMES, CalibrationError, calibrate
     from crane_env.sysid.estimators import window_position
 
     ext = get_extension(name)
@@ -157,20 +159,23 @@ def joint_fit(dg: DiagnosisState, name: str, fixed: dict, start: dict,
         return out
 
     v0 = float(np.clip(base[main.name], lo, hi))
-    meas = calibration_measurements(dg, modes(dg.nominal, v0))
+    # matched where the start was found: at the data sheet's stiffnesses, or at ``x0``
+    at = dg.nominal if x0 is None else dg.nominal.scaled(
+        **dict(zip(STIFFNESS_NAMES, (float(v) for v in x0), strict=True)))  # fmt: skip
+    meas = calibration_measurements(dg, modes(at, v0))
     cal = None
     for _ in range(3):
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 cal = calibrate(dg.nominal, meas, x0=x0, **CALIBRATION_LOSS,
-                                extra={main.name: (v0, lo, hi)},
+                                extra={main.name: (v0, lo, hi)}, assignment="nearest",
                                 model_factory=lambda p, o, x: build_model(p, o, dof_at(
                                     x[main.name])))  # fmt: skip
         except CalibrationError:
             return None
         v0 = cal.extra[main.name]
-        new = calibration_measurements(dg, modes(cal.params, v0), rel_tol=DIAG_GATE)
+        new = calibration_measurements(dg, modes(cal.params, v0), rel_tol=REMATCH_GATE)
         if [(m.source, m.frequency, m.kind) for m in new] == [
                 (m.source, m.frequency, m.kind) for m in meas]:  # fmt: skip
             break
@@ -186,7 +191,8 @@ def tradeoff_profile(dg: DiagnosisState, name: str, fixed: dict, values: dict,
                      x0: list[float] | None = None) -> list[dict]:  # fmt: skip
     """The stiffness factors against the extension's main parameter (eq. 54 at each).
 
-    At :data:`PROFILE_STEPS` multiples of the fitted value the stiffnesses are
+    At :data:`PROFILE_STEPS` multiples of the fitted value (within the parameter's
+    bounds) the stiffnesses are
     re-calibrated with the extension held, and the calibration split's frequency
     chi-square is evaluated on one common set of estimates; the last row is the
     base model (no extension: every factor free to absorb it). An engineer reads
@@ -195,9 +201,14 @@ def tradeoff_profile(dg: DiagnosisState, name: str, fixed: dict, values: dict,
     ext = get_extension(name)
     main = ext.main_parameter
     cal = dg.split["calibration"]
-    rows, effs = [], []
+    lo, hi = next(p.bounds for p in ext.parameters if p.name == main)
+    rows, effs, seen = [], [], set()
     for step in PROFILE_STEPS:
-        vals = {**values, main: values[main] * step}
+        v = float(np.clip(values[main] * step, max(lo, 1e-12), hi))
+        if round(math.log(v), 6) in seen:  # clipped onto a bound already profiled
+            continue
+        seen.add(round(math.log(v), 6))
+        vals = {**values, main: v}
         j = joint_calibration(dg, dof_effects({**fixed, name: vals}), x0=x0)
         if j is None:
             continue

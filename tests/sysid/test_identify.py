@@ -127,7 +127,7 @@ def test_hidden_effect_is_named(tmp_path, name):
     _check_found(res.report, effects)
 
 
-#: Survey failures that are understood (README, "Seed survey"), by (case, seed).
+#: Survey failures that are understood (docs/measured-data.md, "Seed surveys"), by (case, seed).
 KNOWN_FAILURES = {
     # EA 6.8e5 N at payloads 300 and 1000 kg: the fit is right (6.9e5 N, stiffnesses back at
     # the data sheet's) and the held-out replay error drops fivefold, but at 300 kg the soft

@@ -1,0 +1,55 @@
+"""The diagnosis on realistic campaigns: a hidden effect on top of stiffness errors and a
+real logger's imperfections, and cranes whose physics the library lacks.
+
+The campaigns (:func:`crane_env.sysid.virtual.hidden_effect_campaign`, realistic
+default) carry noise and a per-experiment bias on every column, encoders and drive
+speeds included, IMU misalignment and the logger's anti-alias filter; every
+calibrated stiffness is off the data sheet by up to 20 %; the hidden magnitude and
+the plan are drawn from the seed. The seeds were fixed before the first run. The
+recovered parameter is compared with the true value
+(:func:`crane_env.sysid.diagnosis.diagnosis_failures`: within 20 % and inside its
+own interval). ``benchmarks/identify_seeds.py --realistic`` runs the same cases over
+more seeds; ``docs/measured-data.md`` says where the diagnosis still fails.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from crane_env.sysid.decoys import DECOY_KINDS, decoy_campaign
+from crane_env.sysid.diagnosis import diagnosis_failures, identify
+from crane_env.sysid.virtual import HIDDEN_RANGES, hidden_effect_campaign
+
+pytestmark = pytest.mark.slow  # about a minute per diagnosis; not yet passing on every seed
+
+SEEDS = (11, 12)
+#: Experiments per campaign: half a field campaign, except where the evidence lives in
+#: a mode few records show (the slewing gear's own mode after emergency stops, which
+#: both splits need).
+N_EXPERIMENTS = {"slewing_compliance": 24}
+DEFAULT_N = 12
+CASES = [*HIDDEN_RANGES, "none"]
+
+
+def _names(case: str) -> tuple[str, ...]:
+    return () if case == "none" else (case,)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("case", CASES)
+def test_hidden_effect_on_a_realistic_campaign(tmp_path, case, seed):
+    n = N_EXPERIMENTS.get(case, DEFAULT_N)
+    vc, effects = hidden_effect_campaign(tmp_path / "c", seed, _names(case), n_experiments=n)
+    rep = identify(vc.path).report  # from the files alone
+    assert not diagnosis_failures(rep, effects), (
+        diagnosis_failures(rep, effects), vc.stiffness_factors,
+        [(c["effect"], c.get("delta_bic"), c.get("held_out")) for c in rep["base"]["candidates"]])
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("kind", DECOY_KINDS)
+def test_physics_outside_the_library_is_unexplained(tmp_path, kind, seed):
+    vc, truth = decoy_campaign(tmp_path / "c", seed, kind, n_experiments=DEFAULT_N)
+    rep = identify(vc.path).report
+    assert rep["verdict"] == "unexplained", (truth, rep["verdict"])
+    assert rep["findings"] == [], (truth, rep["findings"])  # no library effect named
