@@ -32,6 +32,8 @@ def register(subparsers) -> argparse.ArgumentParser:
                    help="read past values beyond the plausibility limits and the data sheet "
                    "(samples dropped, operating points kept) and name each one in the report "
                    "instead of stopping (docs/measurements.md)")  # fmt: skip
+    p.add_argument("-q", "--quiet", action="store_true",
+                   help="no progress bars (drawn on standard error only when it is a terminal)")
     p.set_defaults(func=run)
     return p
 
@@ -61,7 +63,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"crane-env identify: outlier flagged: {f}", file=sys.stderr)
     try:
         res = identify(campaign, ext, ray_address=getattr(args, "ray", None),
-                       max_retries=getattr(args, "max_retries", 2))  # fmt: skip
+                       max_retries=getattr(args, "max_retries", 2),
+                       quiet=getattr(args, "quiet", False))  # fmt: skip
     except ImportError as exc:  # --ray without the extra: the install hint
         print(f"crane-env identify: error: {exc}", file=sys.stderr)
         return 2

@@ -218,7 +218,7 @@ class IdentifyResult:
 
 def identify(campaign: str | os.PathLike | Campaign, extensions: Sequence[str] | None = None,
              min_snr: float = MIN_SNR, threads: int | None = 1, ray_address: str | None = None,
-             max_retries: int = 2) -> IdentifyResult:  # fmt: skip
+             max_retries: int = 2, quiet: bool = True) -> IdentifyResult:  # fmt: skip
     """Diagnose a campaign (module docstring): verdict, findings, base model errors.
 
     Parameters
@@ -241,6 +241,9 @@ def identify(campaign: str | os.PathLike | Campaign, extensions: Sequence[str] |
     max_retries
         Retries of a failed Ray task; one that still fails raises
         :class:`crane_env.util.raytools.RayTaskFailed` (nothing is dropped).
+    quiet
+        No progress bars (False: one per step on standard error when it is a
+        terminal; ``crane-env identify`` draws them unless ``--quiet``).
 
     Returns
     -------
@@ -266,15 +269,17 @@ def identify(campaign: str | os.PathLike | Campaign, extensions: Sequence[str] |
         connect(ray_address)
         fan_out = {"max_retries": int(max_retries)}
     with blas_threads(threads):
-        return _identify(campaign, extensions, min_snr, threads, fan_out)
+        return _identify(campaign, extensions, min_snr, threads, fan_out, quiet)
 
 
-def _identify(campaign, extensions, min_snr, threads=1, fan_out=None) -> IdentifyResult:
+def _identify(campaign, extensions, min_snr, threads=1, fan_out=None,
+              quiet=True) -> IdentifyResult:  # fmt: skip
     t0 = time.perf_counter()
     camp = campaign if isinstance(campaign, Campaign) else read_campaign(campaign)
     dg = Diagnosis(camp, extensions, min_snr)
     dg.threads = threads
     dg.ray_tasks = fan_out
+    dg.quiet = quiet
     dg.estimate()
     dg.calibrate()
     dg.build_terms()

@@ -80,10 +80,15 @@ class DiagnosisState:
         self.cal_extras: dict | None = None
         self.threads: int | None = 1
         self.ray_tasks: dict | None = None  # {"max_retries": n}: fan out as Ray tasks
+        #: no progress bar (one is drawn on standard error only when it is a terminal)
+        self.quiet = False
 
     # ------------------------------------------------------------- fan-out
     def map(self, fn: Callable, items: Sequence, what: str) -> list:
         """``[fn(self, item) for item in items]``, as Ray tasks when ``ray_tasks`` is set.
+
+        Serially, a progress bar per step on standard error (``what``; only on a
+        terminal, never with ``quiet``).
 
         The tasks get a copy of this diagnosis (put in the object store once per
         call) and return plain results that are merged here in input order, so
@@ -91,7 +96,14 @@ class DiagnosisState:
         """
         items = list(items)
         if self.ray_tasks is None or len(items) < 2:
-            return [fn(self, it) for it in items]
+            from crane_env.util.progress import progress
+
+            with progress(total=len(items), desc=f"identify: {what}", quiet=self.quiet) as bar:
+                out = []
+                for it in items:
+                    out.append(fn(self, it))
+                    bar.update()
+            return out
         from crane_env.util.raytools import ray_map
 
         return ray_map(fn, items, shared=self, what=what, **self.ray_tasks)
@@ -99,6 +111,7 @@ class DiagnosisState:
     def __getstate__(self) -> dict:
         d = dict(self.__dict__)
         d["ray_tasks"] = None  # a shipped copy computes serially
+        d["quiet"] = True  # ... and draws no progress bar
         return d
 
     def new_token(self) -> int:

@@ -97,3 +97,20 @@ def test_joint_fit_separates_gear_from_torsion(params):
     gear_modes = [m for m in meas if m.frequency < 7.5 or m.kind != "tower_torsion"]
     base = calibrate(params, gear_modes, loss="soft_l1", f_scale=2.5)
     assert base.factors["c_tz"] < 0.9 - 0.05
+
+
+@pytest.mark.parametrize("quiet", [False, True])
+def test_diagnosis_steps_draw_a_progress_bar(monkeypatch, quiet):
+    import io
+    import types
+
+    import crane_env.util.progress as prog
+    from crane_env.sysid.state import DiagnosisState
+
+    out = io.StringIO()
+    real = prog.progress
+    monkeypatch.setattr(prog, "progress", lambda *a, **k: real(*a, **k, enabled=True,
+                                                                stream=out, interval=0.0))
+    dg = types.SimpleNamespace(ray_tasks=None, quiet=quiet)
+    assert DiagnosisState.map(dg, lambda d, x: 2 * x, [1, 2, 3], "estimate") == [2, 4, 6]
+    assert ("identify: estimate" in out.getvalue()) is not quiet
