@@ -100,13 +100,17 @@ def estimate_experiment(e: Experiment, min_snr: float) -> dict:
     return res
 
 
-def modal_at_window(params: CraneParameters, e: Experiment):
-    """Modes of the base model of ``params`` at the record's window position."""
+def modal_at_window(params: CraneParameters, e: Experiment, dof: dict | None = None):
+    """Modes of the model of ``params`` (with the DOF extensions ``dof``) at the record's
+    window position."""
     from crane_env.modal.analysis import modal_analysis
+    from crane_env.model.extensions import build_model
     from crane_env.sysid.estimators import window_position
 
     x_tr, l = window_position(e)
-    return modal_analysis(CraneModel(params, e.modal_operating_point()), x_tr, l, check=False)
+    op = e.modal_operating_point()
+    model = build_model(params, op, dof) if dof else CraneModel(params, op)
+    return modal_analysis(model, x_tr, l, check=False)
 
 
 def modal_response(e: Experiment, res, win: slice) -> dict[str, np.ndarray]:

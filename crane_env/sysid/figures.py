@@ -28,15 +28,10 @@ REPLAY_SHOWN = ("jib_gyro", "tower_gyro")
 
 def _model_modes(dg, eid: str, effects: dict, params) -> list[tuple[float, str, str]]:
     """``(frequency [Hz], direction, kind)`` of the model with ``effects`` at the window."""
-    from crane_env.modal.analysis import modal_analysis
-    from crane_env.model.extensions import build_model
-    from crane_env.sysid.estimators import window_position
+    from crane_env.sysid.estimation import modal_at_window
     from crane_env.sysid.terms import dof_effects
 
-    e = dg.exps[eid].exp
-    x_tr, l = window_position(e)
-    res = modal_analysis(build_model(params, e.modal_operating_point(), dof_effects(effects)),
-                         x_tr, l, check=False)  # fmt: skip
+    res = modal_at_window(params, dg.exps[eid].exp, dof_effects(effects))
     return [(float(f), d, k) for f, d, k in zip(res.frequency_hz, res.directions, res.kinds,
                                                 strict=True)]  # fmt: skip
 

@@ -6,9 +6,12 @@
   modal damping to the identified damping ratios, ``drive_lag`` to the drive
   encoders, frequency extensions (new degrees of freedom) by
   :func:`fit_frequencies`: a log-grid scan of the main parameter
-  (:func:`grid_starts`), least squares from its minima
-  (:func:`fit_frequency_extension`) and eq. (54) re-calibrated jointly with the
-  extension (:func:`joint_calibration`).
+  (:func:`grid_starts`), then from its minima the eq. (54) factors and the main
+  parameter in one least squares (:func:`joint_fit`), and the trade-off profile
+  (:func:`tradeoff_profile`, eq. (54) re-calibrated by :func:`joint_calibration`).
+
+Every eq. (54) fit here re-matches the estimates at its result and repeats until
+the matched set settles (:func:`settled_calibration`).
 
 The method is described in :mod:`crane_env.sysid.diagnosis`.
 """
@@ -34,38 +37,65 @@ from crane_env.sysid.terms import (
 )
 
 
+def split_modes(dg: DiagnosisState, params, dof: dict | None = None) -> dict:
+    """Experiment id -> modes at the window position, for the calibration split."""
+    return {eid: modal_at_window(params, dg.exps[eid].exp, dof)
+            for eid in dg.split["calibration"]}  # fmt: skip
+
+
+def settled_calibration(dg: DiagnosisState, meas: list, run, modes_of, gate: float):
+    """Eq. (54) until the matched estimates settle (at most three fits).
+
+    ``run(meas, previous result or None)`` fits (it may raise ``CalibrationError``);
+    ``modes_of(result)`` gives the modes at which the estimates are re-matched,
+    within ``gate``. Stops when the matched set is unchanged, or when it would
+    leave fewer estimates than factors.
+    """
+
+    def key(ms: list) -> list:
+        return [(m.source, m.frequency, m.kind) for m in ms]
+
+    cal = None
+    for _ in range(3):
+        cal = run(meas, cal)
+        new = calibration_measurements(dg, modes_of(cal), rel_tol=gate)
+        if key(new) == key(meas) or len(new) < len(cal.factors):
+            break
+        meas = new
+    return cal
+
+
+def factors_of(cal) -> list[float]:
+    """A calibration's factors as a start vector (``x0``)."""
+    return [cal.factors[n] for n in cal.factors]
+
+
 def calibrate_base(dg: DiagnosisState) -> None:
     """Eq. (54) on the calibration split's structural frequencies.
 
     The estimates are matched to the data sheet's modes within a wide gate (the
     built crane may differ from its data sheet by tens of per cent in a stiffness),
-    then re-matched at the calibrated model within ``REMATCH_GATE`` and the
-    calibration repeated until the matched set settles (at most three times): an
-    estimate that the wide gate gave to the wrong mode (two close modes biasing each
-    other in a damped record) is hundreds of standard errors off and would pull even
-    a robust loss.
+    then re-matched at the calibrated model within ``REMATCH_GATE``
+    (:func:`settled_calibration`): an estimate that the wide gate gave to the wrong
+    mode (two close modes biasing each other in a damped record) is hundreds of
+    standard errors off and would pull even a robust loss.
     """
     from crane_env.sysid.calibration import CalibrationError, calibrate
 
-    cal = dg.split["calibration"]
-    meas = calibration_measurements(
-        dg, {eid: modal_at_window(dg.nominal, dg.exps[eid].exp) for eid in cal}
-    )
-    x0 = None
+    caught: list = []
+
+    def run(meas, prev):
+        with warnings.catch_warnings(record=True) as w:
+            warnings.simplefilter("always")
+            out = calibrate(dg.nominal, meas, x0=None if prev is None else factors_of(prev),
+                            **CALIBRATION_LOSS)  # fmt: skip
+        caught[:] = w
+        return out
+
     try:
-        for _ in range(3):
-            with warnings.catch_warnings(record=True) as caught:
-                warnings.simplefilter("always")
-                result = calibrate(dg.nominal, meas, x0=x0, **CALIBRATION_LOSS)
-            new = calibration_measurements(
-                dg, {eid: modal_at_window(result.params, dg.exps[eid].exp) for eid in cal},
-                rel_tol=REMATCH_GATE,
-            )
-            if [(m.source, m.frequency) for m in new] == [(m.source, m.frequency) for m in meas]:
-                break
-            if len(new) < len(result.factors):
-                break
-            meas, x0 = new, [result.factors[n] for n in result.factors]
+        result = settled_calibration(dg, calibration_measurements(dg, split_modes(dg, dg.nominal)),
+                                     run, lambda c: split_modes(dg, c.params),
+                                     REMATCH_GATE)  # fmt: skip
         for w in caught:
             dg.notes.append(f"calibration: {w.message}")
         dg.calibration = result
@@ -89,35 +119,24 @@ def joint_calibration(dg: DiagnosisState, dof: dict, x0: list[float] | None = No
     estimate it would then take. After the fit they are re-matched at the result
     (gate ``DIAG_GATE``: the fitted model is close, and a wide gate lets the
     assignment prefer two poor pairs to one good pair and an unmatched estimate) and
-    the fit repeated until the matched set settles (at most three times).
+    the fit repeated until the matched set settles (:func:`settled_calibration`).
     """
-    from crane_env.modal.analysis import modal_analysis
     from crane_env.sysid.calibration import CalibrationError, calibrate
-    from crane_env.sysid.estimators import window_position
 
-    def modes(params):
-        out = {}
-        for eid in dg.split["calibration"]:
-            e = dg.exps[eid].exp
-            x_tr, l = window_position(e)
-            out[eid] = modal_analysis(build_model(params, e.modal_operating_point(), dof), x_tr, l,
-                                      check=False)  # fmt: skip
-        return out
+    def run(meas, prev):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return calibrate(dg.nominal, meas, x0=x0 if prev is None else factors_of(prev),
+                             **CALIBRATION_LOSS,
+                             model_factory=lambda p, o: build_model(p, o, dof))  # fmt: skip
 
-    cal, meas = None, calibration_measurements(dg, modes(dg.nominal))
-    for _ in range(3):
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                cal = calibrate(dg.nominal, meas, x0=x0, **CALIBRATION_LOSS,
-                                model_factory=lambda p, o: build_model(p, o, dof))  # fmt: skip
-        except CalibrationError:
-            return None
-        new = calibration_measurements(dg, modes(cal.params), rel_tol=DIAG_GATE)
-        if [(m.source, m.frequency, m.kind) for m in new] == [
-                (m.source, m.frequency, m.kind) for m in meas]:  # fmt: skip
-            break
-        meas, x0 = new, [cal.factors[n] for n in cal.factors]
+    try:
+        cal = settled_calibration(dg, calibration_measurements(dg, split_modes(dg, dg.nominal,
+                                                                               dof)),
+                                  run, lambda c: split_modes(dg, c.params, dof),
+                                  DIAG_GATE)  # fmt: skip
+    except CalibrationError:
+        return None
     return cal.params, cal
 
 
@@ -137,9 +156,7 @@ def joint_fit(dg: DiagnosisState, name: str, fixed: dict, start: dict,
     of standard errors away). Returns the :class:`~crane_env.sysid.calibration.CalibrationResult`
     (``extra`` holds the main parameter) or None.
     """
-    from crane_env.modal.analysis import modal_analysis
     from crane_env.sysid.calibration import STIFFNESS_NAMES, CalibrationError, calibrate
-    from crane_env.sysid.estimators import window_position
 
     ext = get_extension(name)
     main = ext.fitted[0]
@@ -149,38 +166,27 @@ def joint_fit(dg: DiagnosisState, name: str, fixed: dict, start: dict,
     def dof_at(v: float) -> dict:
         return dof_effects({**fixed, name: {**base, main.name: float(v)}})
 
-    def modes(params, v: float) -> dict:
-        out = {}
-        for eid in dg.split["calibration"]:
-            e = dg.exps[eid].exp
-            x_tr, l = window_position(e)
-            out[eid] = modal_analysis(build_model(params, e.modal_operating_point(), dof_at(v)),
-                                      x_tr, l, check=False)  # fmt: skip
-        return out
-
     v0 = float(np.clip(base[main.name], lo, hi))
+
+    def run(meas, prev):
+        v = v0 if prev is None else prev.extra[main.name]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return calibrate(dg.nominal, meas, x0=x0 if prev is None else factors_of(prev),
+                             **CALIBRATION_LOSS, extra={main.name: (v, lo, hi)},
+                             assignment="nearest",
+                             model_factory=lambda p, o, x: build_model(p, o, dof_at(
+                                 x[main.name])))  # fmt: skip
+
     # matched where the start was found: at the data sheet's stiffnesses, or at ``x0``
     at = dg.nominal if x0 is None else dg.nominal.scaled(
         **dict(zip(STIFFNESS_NAMES, (float(v) for v in x0), strict=True)))  # fmt: skip
-    meas = calibration_measurements(dg, modes(at, v0))
-    cal = None
-    for _ in range(3):
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                cal = calibrate(dg.nominal, meas, x0=x0, **CALIBRATION_LOSS,
-                                extra={main.name: (v0, lo, hi)}, assignment="nearest",
-                                model_factory=lambda p, o, x: build_model(p, o, dof_at(
-                                    x[main.name])))  # fmt: skip
-        except CalibrationError:
-            return None
-        v0 = cal.extra[main.name]
-        new = calibration_measurements(dg, modes(cal.params, v0), rel_tol=REMATCH_GATE)
-        if [(m.source, m.frequency, m.kind) for m in new] == [
-                (m.source, m.frequency, m.kind) for m in meas]:  # fmt: skip
-            break
-        meas, x0 = new, [cal.factors[n] for n in cal.factors]
-    return cal
+    try:
+        return settled_calibration(
+            dg, calibration_measurements(dg, split_modes(dg, at, dof_at(v0))), run,
+            lambda c: split_modes(dg, c.params, dof_at(c.extra[main.name])), REMATCH_GATE)
+    except CalibrationError:
+        return None
 
 
 #: Main-parameter multiples at which :func:`tradeoff_profile` re-calibrates.
@@ -242,7 +248,7 @@ def fit_frequencies(dg: DiagnosisState, name: str, fixed: dict) -> dict | None:
     Ray task copy works too) and which become the diagnosis' parameters when the
     extension is accepted.
     """
-    starts = grid_starts(dg, name, fixed, tagged=True)
+    starts = grid_starts(dg, name, fixed)
     if not starts:
         return None
     if dg.calibration is None:
@@ -292,14 +298,15 @@ def fit_frequencies(dg: DiagnosisState, name: str, fixed: dict) -> dict | None:
     }  # fmt: skip
     if out["delta_bic"] < 0:  # a candidate: show what it trades off against
         out["profile"] = tradeoff_profile(dg, name, fixed, vals,
-                                          x0=[c.factors[f] for f in c.factors])  # fmt: skip
+                                          x0=factors_of(c))  # fmt: skip
     out["_joint"] = (c.params, token)  # popped by select(): not part of the report
     return out
 
 
-def grid_starts(dg: DiagnosisState, name: str, fixed: dict, n_starts: int = 2,
-                tagged: bool = False) -> list:  # fmt: skip
-    """Local minima of log-grid scans of the main parameter (lowest cost first).
+def grid_starts(dg: DiagnosisState, name: str, fixed: dict, n_starts: int = 2
+                ) -> list[tuple[dict, bool]]:  # fmt: skip
+    """Local minima of log-grid scans of the main parameter (lowest cost first), each
+    as ``(start, scanned at the diagnosis' stiffnesses)``.
 
     Two scans, ``n_starts`` minima from each: at the diagnosis' stiffnesses and at
     the data sheet's (the joint calibration's start). The base calibration may have
@@ -371,9 +378,7 @@ def grid_starts(dg: DiagnosisState, name: str, fixed: dict, n_starts: int = 2,
     if dg.calibration is not None:
         with dg.using(dg.nominal, NOMINAL_TOKEN):
             starts += distinct(minima(), starts)
-    if tagged:  # (start, scanned at the diagnosis' stiffnesses)
-        return [(st, i < n_cal) for i, st in enumerate(starts)]
-    return starts
+    return [(st, i < n_cal) for i, st in enumerate(starts)]
 
 
 def fit_frequency_extension(dg: DiagnosisState, name: str, fixed: dict, start: dict
@@ -552,5 +557,6 @@ def fit(dg: DiagnosisState, name: str, fixed: dict) -> dict | None:
 
 __all__ = [
     "calibrate_base", "joint_calibration", "joint_fit", "tradeoff_profile", "fit",
+    "split_modes", "settled_calibration", "factors_of",
     "fit_frequencies", "grid_starts", "fit_frequency_extension", "PROFILE_STEPS",
 ]  # fmt: skip
