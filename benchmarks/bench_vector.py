@@ -19,8 +19,9 @@ Run: ``python benchmarks/bench_vector.py [--quick] [--train]`` from a source che
 * ``amdahl``: the decomposition below, with the measured parts.
 
 :func:`bench_residual_train` (``--train``, and ``crane-env bench --json``) times
-the residual PPO of the shipped transport settings end to end, on all cores and
-on one thread (``residual_train_steps_per_s`` and ``..._serial``).
+the residual PPO of the shipped transport settings end to end, on all cores, on
+one thread, and on one thread with the LQR's plan by finite differences
+(``residual_train_steps_per_s``, ``..._serial`` and ``..._fd_serial``).
 
 All figures come from one process and one run; the measurements of the single
 env, the vector env at each thread count and the physics are interleaved in
@@ -255,8 +256,11 @@ def bench_residual_train(steps: int = 2048, n_envs: int | None = None, seed: int
     ``model.learn`` (the first reset with its LQR designs, the rollout, the update),
     first with the batch kernels on all cores (:func:`kernels.max_threads`), then
     inside :func:`kernels.use_threads` ``(1)``; same seed, so the same episodes and
-    updates (the kernels give the same bits on any thread count). ``n_envs``
-    overrides the settings' (quick runs).
+    updates (the kernels give the same bits on any thread count). Third, the route
+    without the cheap plan: one thread and the LQR's reference planned by finite
+    differences on the nonlinear model (``plan_method="fd"``; same seed, the
+    references differ within the plan's tolerance). ``n_envs`` overrides the
+    settings' (quick runs).
     """
     import torch
     from stable_baselines3 import PPO
@@ -274,7 +278,7 @@ def bench_residual_train(steps: int = 2048, n_envs: int | None = None, seed: int
     hp["n_steps"] = max(steps // n_envs, 1)
     hp["batch_size"] = min(int(hp["batch_size"]), hp["n_steps"] * n_envs)
     gamma = float(hp.get("gamma", 0.99))
-    threads = {"all": kernels.max_threads(), "serial": 1}
+    threads = {"all": kernels.max_threads(), "serial": 1, "fd_serial": 1}
     wall: dict[str, float] = {}
     with command_threads():
         torch.set_num_threads(1)
@@ -285,6 +289,9 @@ def bench_residual_train(steps: int = 2048, n_envs: int | None = None, seed: int
         for name, t in threads.items():
             venv = make_env(ENV_ID, n_envs, seed, env_kwargs, normalize, residual=residual,
                             gamma=gamma)  # fmt: skip
+            if name == "fd_serial":  # the route before the cheap plan: finite differences
+                for c in _residual_controllers(venv):
+                    c.base.plan_method = "fd"
             model = PPO(policy, venv, seed=seed, device="cpu", verbose=0, **hp)
             with kernels.use_threads(t):
                 wall[name] = _timed(lambda model=model: model.learn(total_timesteps=steps))
@@ -293,6 +300,7 @@ def bench_residual_train(steps: int = 2048, n_envs: int | None = None, seed: int
     return {
         "residual_train_steps_per_s": done / wall["all"],
         "residual_train_steps_per_s_serial": done / wall["serial"],
+        "residual_train_steps_per_s_fd_serial": done / wall["fd_serial"],
         "residual_train": {
             "env_id": ENV_ID,
             "residual": residual,
@@ -304,8 +312,17 @@ def bench_residual_train(steps: int = 2048, n_envs: int | None = None, seed: int
             "threads": threads,
             "wall_s": wall,
             "parallel_speedup": wall["serial"] / wall["all"],
+            "speedup_over_fd_serial": wall["fd_serial"] / wall["all"],
         },
     }
+
+
+def _residual_controllers(venv) -> list:
+    """The per-crane controllers of the residual wrapper inside ``venv``'s wrappers."""
+    v = venv
+    while not hasattr(v, "controllers"):
+        v = v.venv
+    return v.controllers
 
 
 def main(quick: bool = False, train: bool = False) -> int:

@@ -20,7 +20,11 @@ default:
   save_freq: 40000
 
 crane_env/CraneTransport-v0:
-  n_timesteps: 400000
+  # 80k steps (10 rollouts, two evaluations): in the 0.4M-step runs of seeds 0 and 4
+  # (the shipped agent) the first evaluation, at 40k steps, was the best of ten and
+  # every later one lower; the learning rate is constant, so a shorter run follows
+  # the same trajectory and keeps the same best checkpoint, bit for bit
+  n_timesteps: 80000
   # residual agent on the gain-scheduled LQR (agents/residual.py): the crane gets
   # clip(a_LQR + 0.25 a_RL); a zero residual is the LQR itself. Scale 0.25: on the LQR
   # with the shaped reference, 0.5 drifted 4 s slower by the end of training
