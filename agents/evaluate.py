@@ -6,7 +6,9 @@ reports per policy: transport time, residual payload sway after arrival
 (amplitude of the payload's horizontal displacement from the point below the
 trolley over 20 s after the episode, drives at rest), peak sway during the
 episode, structural vibration (RMS of the jib tip's slewing deflection),
-drive effort and success rate, as mean and worst case.
+drive effort and success rate, as mean and worst case, and the transport time
+relative to the episode's drive-limit bound (:mod:`agents.bounds`: the fastest
+move the drive limits allow).
 
     python -m agents.evaluate --pretrained                   # shipped policy vs all baselines
     python -m agents.evaluate --run logs/ppo/CraneTransport-v0_0 --json
@@ -36,6 +38,7 @@ from pathlib import Path
 import numpy as np
 from gymnasium.utils import seeding
 
+from agents.bounds import drive_limit_bound
 from agents.policy import EpisodeContext, context_from_env, context_from_episode
 from agents.report import (
     RANGES,
@@ -55,12 +58,11 @@ from agents.runs import (
     run_config,
     run_engine,
 )
+from agents.sway_batch import ResidualSwayBatch
 from crane_env.envs import metrics
 from crane_env.envs.metrics import RESIDUAL_WINDOW_S, residual_sway
 from crane_env.envs.vector import CraneVectorEnv
 from crane_env.model import kernels
-from crane_env.model.coordinates import QA_DOT
-from crane_env.model.simulation import BatchModel
 from crane_env.util.atomic import atomic_write_text
 from crane_env.util.progress import progress
 from crane_env.util.raytools import RayTaskFailed
@@ -168,10 +170,10 @@ def load_run_policy(folder: str | os.PathLike, name: str | None = None):
 def run_episode(env, policy, seed: int, keep_trace: bool = False) -> EpisodeResult:
     """One episode of ``policy`` in ``env`` (a gymnasium.make'd crane env)."""
     obs, info = env.reset(seed=seed)
-    policy.reset(context_from_env(env))
+    context = context_from_env(env)
+    policy.reset(context)
     u = env.unwrapped
-    core = u.core
-    tally = EpisodeTally(seed, core.control_period, keep_trace)
+    tally = EpisodeTally(seed, context.control_period, keep_trace, drive_limit_bound(context))
     while True:
         a = np.clip(np.asarray(policy.act(obs, info), dtype=np.float32), -1.0, 1.0)
         obs, reward, term, trunc, info = env.step(a)
@@ -179,7 +181,7 @@ def run_episode(env, policy, seed: int, keep_trace: bool = False) -> EpisodeResu
         if term or trunc:
             break
     success = bool(info.get("success", False))
-    return tally.result(success, core.hold_time, u.residual_sway())
+    return tally.result(success, u.core.hold_time, u.residual_sway())
 
 
 class SlotVectorEnv(CraneVectorEnv):
@@ -230,71 +232,6 @@ def slot_vector_env(env_id: str, num_envs: int, randomization: str, env_kwargs: 
     max_steps = kw.pop("max_episode_steps", spec.max_episode_steps)
     task = load_env_creator(spec.entry_point).task
     return SlotVectorEnv(num_envs, task=task, max_episode_steps=max_steps, **kw)
-
-
-class ResidualSwayBatch:
-    """:func:`crane_env.envs.metrics.residual_sway` of many finished episodes at once.
-
-    Each episode added takes a free row of one :class:`BatchModel`; every
-    :meth:`step` brakes all rows for one control period in one compiled call and
-    measures their sway as the serial metric does (bit for bit: the same brake
-    command, integrator and points kernel per row); :attr:`done` holds the ended
-    windows' sway by key. Episodes with the ``drive_lag`` effect, and any added
-    while every row is busy, are measured at once by the serial metric.
-    """
-
-    def __init__(self, core, capacity: int) -> None:
-        self.core, self.capacity, self.batch = core, capacity, None
-        self.periods = round(RESIDUAL_WINDOW_S / core.control_period)
-        self.keys: list = [None] * capacity
-        self.busy = np.zeros(capacity, dtype=bool)
-        self.left = np.zeros(capacity, dtype=np.int64)
-        self.resid = np.zeros(capacity)
-        self.done: dict = {}  # key -> residual sway [m] of the windows that have ended
-
-    def add(self, key, ep) -> None:
-        """Start the residual-sway window of episode ``ep`` (at its end) under ``key``."""
-        free = np.flatnonzero(~self.busy)
-        if self.core.drive_lag_tau is not None or len(free) == 0:
-            self.done[key] = residual_sway(self.core, ep)
-            return
-        i = int(free[0])
-        if self.batch is None:
-            self.batch = BatchModel([ep.model] * self.capacity)
-            self.X = np.tile(ep.x, (self.capacity, 1))
-            self.S = np.tile(self.core.imu, (self.capacity, 1))
-            self.pts = np.zeros((self.capacity, 3, 6))
-            self.sens = np.zeros((self.capacity, 12))
-        else:
-            self.batch.set_model(i, ep.model)
-        self.X[i] = ep.x
-        self.keys[i], self.busy[i], self.left[i], self.resid[i] = key, True, self.periods, 0.0
-
-    def step(self) -> None:
-        """One control period of braking for every busy row."""
-        if not self.busy.any():
-            return
-        core, b, dt = self.core, self.batch, self.core.control_period
-        brake = np.clip(-self.X[:, QA_DOT] / dt, -core.a_max, core.a_max)
-        brake[~self.busy] = 0.0
-        status = np.where(self.busy, kernels.OK, -1).astype(np.int64)
-        prev = self.X.copy()
-        b.step(self.X, brake, dt, status)
-        failed = self.busy & (status != kernels.OK)
-        self.X[failed] = prev[failed]  # the metric stops at the last finite state
-        kernels.observe_batch(b.variant_index, self.X, b.P, self.S, self.pts, self.sens)
-        for i in np.flatnonzero(self.busy):
-            if not failed[i]:
-                self.resid[i] = max(self.resid[i], metrics.payload_sway(self.pts[i]))
-                self.left[i] -= 1
-            if failed[i] or self.left[i] == 0:
-                self.done[self.keys[i]] = float(self.resid[i])
-                self.busy[i] = False
-
-    def drain(self) -> None:
-        """Step until every window has ended."""
-        while self.busy.any():
-            self.step()
 
 
 def slot_copy(policy):
@@ -359,8 +296,9 @@ def _vector_range(
             copies[(i, k)] = slot_copy(policies[k])
         sl = slot[i]
         sl.job, sl.state, sl.policy = j, "run", copies[(i, k)]
-        sl.policy.reset(context_from_episode(core, venv.episodes[i]))
-        sl.tally = EpisodeTally(s, core.control_period, keep)
+        context = context_from_episode(core, venv.episodes[i])
+        sl.policy.reset(context)
+        sl.tally = EpisodeTally(s, core.control_period, keep, drive_limit_bound(context))
         sl.obs, sl.info = obs, info
 
     obs, infos = venv.reset(seed=[jobs[j][1] for j in range(n)])

@@ -32,6 +32,25 @@ class EpisodeContext:
     task: str  # "transport" or "sway_damping"
 
 
+def drive_distances(context: EpisodeContext) -> np.ndarray:
+    """Signed travel of each drive from the episode's start to its target.
+
+    Parameters
+    ----------
+    context
+        Episode description (start and target).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(3,)`` travel [rad, m, m]; the slewing travel the shortest way round,
+        in [-pi, pi).
+    """
+    dist = np.asarray(context.target, float) - np.asarray(context.start, float)
+    dist[0] = (dist[0] + np.pi) % (2.0 * np.pi) - np.pi  # shortest slewing way [rad]
+    return dist
+
+
 @runtime_checkable
 class Policy(Protocol):
     """``reset`` once per episode, then ``act`` once per control period."""

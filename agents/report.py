@@ -3,7 +3,8 @@
 :class:`EpisodeTally` sums an episode up step by step into its
 :class:`EpisodeResult`; per policy and randomisation range, :func:`summarize`
 reduces the episodes' results to the evaluation's JSON record (means, worst
-cases, success rate), :func:`markdown_table` prints the records,
+cases, success rate, the drive-limit bound of :mod:`agents.bounds` and the
+transport time relative to it), :func:`markdown_table` prints the records,
 :func:`paired_comparison` and :func:`comparison_table` give the
 episode-by-episode differences against a reference policy (the policies ran
 the same seeded episodes), :func:`plots` draws trajectories, sway envelopes and
@@ -18,6 +19,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from agents.bounds import time_over_bound
 
 #: Randomisation ranges of the envs, in evaluation order.
 RANGES = ("train", "held_out")
@@ -37,6 +40,11 @@ class EpisodeResult:
     steps: int
     trace: dict = field(default_factory=dict, repr=False)
     episode_return: float = 0.0  # sum of the env's rewards
+    #: [s] fastest move of the slowest drive (:func:`agents.bounds.drive_limit_bound`);
+    #: None without a transport (sway damping)
+    drive_limit_bound_s: float | None = None
+    #: transport time / drive-limit bound; None without a bound or with a zero one
+    time_over_bound: float | None = None
 
 
 class EpisodeTally:
@@ -46,10 +54,17 @@ class EpisodeTally:
     so their results agree bit for bit.
     """
 
-    def __init__(self, seed: int, control_period: float, keep_trace: bool = False) -> None:
+    def __init__(
+        self,
+        seed: int,
+        control_period: float,
+        keep_trace: bool = False,
+        bound_s: float | None = None,
+    ) -> None:
         self.seed = seed
         self.dt = control_period
         self.keep_trace = keep_trace
+        self.bound = bound_s  # [s] the episode's drive-limit bound (None: no transport)
         self.peak, self.jib2, self.effort, self.total_reward = 0.0, 0.0, 0.0, 0.0
         self.n = 0
         self.trace = {"t": [], "sway": [], "distance": []} if keep_trace else {}
@@ -83,14 +98,27 @@ class EpisodeTally:
             steps=n,
             trace=self.trace,
             episode_return=self.total_reward,
+            drive_limit_bound_s=self.bound,
+            time_over_bound=time_over_bound(t_transport, self.bound),
         )
 
 
 def summarize(policy: str, rng_name: str, results: list[EpisodeResult]) -> dict:
-    """The JSON record (means, worst cases, success rate) of one policy on one range."""
+    """The JSON record (means, worst cases, success rate) of one policy on one range.
+
+    ``drive_limit_bound_s`` is the mean bound of the episodes (None without a
+    transport), ``time_over_bound`` and ``time_over_bound_worst`` the mean and
+    largest ratio over the episodes that have one (a zero bound has none);
+    None where no episode has one.
+    """
 
     def arr(k):
         return np.array([getattr(r, k) for r in results], dtype=float)
+
+    def known(k):  # the episodes' values that exist (None: no bound, or no ratio)
+        return np.array([v for r in results if (v := getattr(r, k)) is not None], dtype=float)
+
+    bounds, ratios = known("drive_limit_bound_s"), known("time_over_bound")
 
     out = {
         "policy": policy,
@@ -107,6 +135,9 @@ def summarize(policy: str, rng_name: str, results: list[EpisodeResult]) -> dict:
         "drive_effort": float(arr("drive_effort").mean()),
         "success_rate": float(np.mean([r.success for r in results])),
         "episode_return": float(arr("episode_return").mean()),
+        "drive_limit_bound_s": float(bounds.mean()) if len(bounds) else None,
+        "time_over_bound": float(ratios.mean()) if len(ratios) else None,
+        "time_over_bound_worst": float(ratios.max()) if len(ratios) else None,
     }
     for k, v in out.items():
         if isinstance(v, float) and not math.isfinite(v):
@@ -177,22 +208,29 @@ def comparison_table(rows: list[dict]) -> str:
 
 
 def markdown_table(records: list[dict]) -> str:
-    """The evaluation table (mean / worst)."""
+    """The evaluation table (mean / worst; "-": no drive-limit bound or no ratio)."""
     head = (
-        "| policy | range | success | transport time [s] | residual sway [m] | peak sway [m] "
-        "| jib tip RMS [mm] | effort |"
+        "| policy | range | success | transport time [s] | bound [s] | time / bound "
+        "| residual sway [m] | peak sway [m] | jib tip RMS [mm] | effort |"
     )
-    rows = [head, "|---|---|---|---|---|---|---|---|"]
+    rows = [head, "|---|---|---|---|---|---|---|---|---|---|"]
     for r in records:
+        bound, ratio = r.get("drive_limit_bound_s"), r.get("time_over_bound")
+        worst = r.get("time_over_bound_worst")
         rows.append(
             f"| {r['policy']} | {r['range']} | {r['success_rate']:.0%} "
             f"| {r['transport_time_s']:.1f} / {r['transport_time_s_worst']:.1f} "
+            f"| {'-' if bound is None else f'{bound:.1f}'} "
+            f"| {'-' if ratio is None else f'{ratio:.2f} / {worst:.2f}'} "
             f"| {r['residual_sway_m']:.3f} / {r['residual_sway_m_worst']:.3f} "
             f"| {r['peak_sway_m']:.2f} / {r['peak_sway_m_worst']:.2f} "
             f"| {1e3 * r['jib_tip_rms_m']:.1f} / {1e3 * r['jib_tip_rms_m_worst']:.1f} "
             f"| {r['drive_effort']:.3f} |"
         )
-    return "\n".join(rows) + "\n\nmean / worst over the episodes of each range."
+    return "\n".join(rows) + (
+        "\n\nmean / worst over the episodes of each range; bound: the drive-limit bound "
+        "(mean), time / bound over the episodes with a non-zero bound."
+    )
 
 
 def plots(traces: dict, records: list[dict], folder: str | os.PathLike) -> list[Path]:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.policy import EpisodeContext
+from agents.policy import EpisodeContext, drive_distances
 from crane_env.model.profiles import trapezoid
 
 #: Drive order of actions, profiles and contexts.
@@ -43,8 +43,7 @@ def trapezoid_profiles(
     fv = np.broadcast_to(np.asarray(speed_fraction, float), (3,))
     if np.any(fa <= 0) or np.any(fa > 1) or np.any(fv <= 0) or np.any(fv > 1):
         raise ValueError("accel_fraction and speed_fraction must lie in (0, 1]")
-    dist = np.asarray(context.target, float) - np.asarray(context.start, float)
-    dist[0] = (dist[0] + np.pi) % (2.0 * np.pi) - np.pi  # shortest slewing way [rad]
+    dist = drive_distances(context)
     return [
         trapezoid(
             float(dist[i]),
