@@ -86,7 +86,10 @@ as marginal); ``explained`` if extensions were accepted and the final
 well above the uncertainty). An ``unexplained`` campaign names no cause: the
 extensions accepted on the way lowered the misfit without explaining it, and
 the report lists them apart (``partial``), as a crane whose physics the library
-lacks would otherwise get its closest extension named.
+lacks would otherwise get its closest extension named. The level check of every
+IMU (:mod:`crane_env.sysid.level`: its static reading against the model's gravity
+projection) must pass as well; a sensor that fails it makes the campaign
+``unexplained`` with a note naming it.
 
 Nonlinearity and estimator bias: every replayable experiment's base-model
 replay (noise-free) is analysed with the same estimator and window; per mode,
@@ -125,6 +128,7 @@ from dataclasses import dataclass
 from crane_env.model.extensions import REGISTRY, available_extensions, get_extension
 from crane_env.sysid import estimation, fitting, selection
 from crane_env.sysid.campaign import Campaign, CampaignError, read_campaign
+from crane_env.sysid.level import level_check, level_notes
 from crane_env.sysid.state import DiagnosisState
 from crane_env.sysid.terms import (
     DAMPING_FLOOR_ABS,
@@ -295,6 +299,10 @@ def _identify(campaign, extensions, min_snr, threads=1, fan_out=None,
     c1, n1 = chi2(dg.terms(held, effects))
     verdict, limit = selection.verdict(dg, findings, c0, n0, c1)
     out_findings = [selection.finding_entry(dg, f) for f in findings]
+    level = level_check(dg, effects)
+    if not all(c["passed"] for c in level.values()):
+        verdict = "unexplained"  # a sensor's static reading no model effect explains
+        dg.notes.extend(level_notes(level))
     partial: list[dict] = []
     if verdict == "unexplained" and out_findings:
         # the extended model still misses the data: what was accepted lowered the misfit
@@ -309,6 +317,7 @@ def _identify(campaign, extensions, min_snr, threads=1, fan_out=None,
                      "final_error": e1, "final_chi2": c1,
                      "outliers": outliers(dg.terms(held, effects)),
                      "terms": {k: len(v) for k, v in base_terms.items()}},
+        "level_check": level,
         "split": dg.split,
         "candidates": candidates,
         "unavailable_extensions": {n: "not yet available: needs extra degrees of freedom in the "

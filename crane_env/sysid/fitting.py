@@ -24,12 +24,18 @@ import warnings
 import numpy as np
 
 from crane_env.model.extensions import build_model, get_extension
-from crane_env.sysid.estimation import calibration_measurements, modal_at_window
+from crane_env.sysid.estimation import (
+    calibration_extras,
+    calibration_measurements,
+    modal_at_window,
+)
 from crane_env.sysid.replay import drive_residuals
 from crane_env.sysid.state import DiagnosisState
 from crane_env.sysid.terms import (
     CALIBRATION_LOSS,
     DIAG_GATE,
+    FREQ_FLOOR,
+    MATCH_GATE,
     NOMINAL_TOKEN,
     OUTLIER,
     REMATCH_GATE,
@@ -70,6 +76,40 @@ def factors_of(cal) -> list[float]:
     return [cal.factors[n] for n in cal.factors]
 
 
+def split_cost(dg: DiagnosisState, params, dof: dict | None = None) -> float:
+    """Robust frequency chi-square of the calibration split at ``params`` (eq. 54's fit).
+
+    Every estimate of the split that the nominal model's own response reproduces
+    (:func:`crane_env.sysid.estimation.calibration_extras`) counts: matched to a mode
+    of the model (with the DOF extensions ``dof``) of its direction within
+    ``MATCH_GATE`` it adds ``min(|r|, OUTLIER)^2``, unmatched ``OUTLIER^2``; ``r`` is
+    the frequency residual over its standard error, the bias seen on the model's own
+    response and the ``FREQ_FLOOR`` model-error floor. The same set of estimates for
+    every ``params``, so that calibrations of different starts and assignments are
+    compared on one scale.
+    """
+    from crane_env.sysid.estimators import match_modes
+
+    if dg.cal_extras is None:
+        dg.cal_extras = calibration_extras(dg)
+    total = 0.0
+    for eid, res in split_modes(dg, params, dof).items():
+        for d, est in dg.estimates[eid].items():
+            fm = {}
+            for mt in match_modes(est, res, d, rel_tol=MATCH_GATE):
+                fm[next(j for j, m in enumerate(est) if m is mt.estimate)] = mt.model_frequency
+            for i, s in enumerate(est):
+                extra = dg.cal_extras.get((eid, d, i), 0.0)
+                if extra is None:
+                    continue
+                if i not in fm:
+                    total += OUTLIER**2
+                    continue
+                sf = math.sqrt(s.frequency_std**2 + (FREQ_FLOOR * fm[i]) ** 2 + extra**2)
+                total += min(abs(s.frequency - fm[i]) / sf, OUTLIER) ** 2
+    return total
+
+
 def calibrate_base(dg: DiagnosisState) -> None:
     """Eq. (54) on the calibration split's structural frequencies.
 
@@ -79,31 +119,60 @@ def calibrate_base(dg: DiagnosisState) -> None:
     (:func:`settled_calibration`): an estimate that the wide gate gave to the wrong
     mode (two close modes biasing each other in a damped record) is hundreds of
     standard errors off and would pull even a robust loss.
+
+    Two more calibrations with the nearest-mode assignment (each estimate follows
+    the nearest structural mode of its direction while the factors move), from the
+    data sheet and from the first result: with every stiffness up to 20 % off, the
+    wide gate can hand a spurious estimate to a mode whose own estimate lies beyond
+    it, and the kind-following fit then stays there. The calibration with the lowest
+    :func:`split_cost` is the base model. The extension fits use the same
+    assignment (:func:`joint_fit`); a base calibration weaker than theirs would let
+    a mechanism fitted at its bound (a rigid rope, a rigid gear) gain by its
+    re-calibrated stiffnesses alone.
     """
     from crane_env.sysid.calibration import CalibrationError, calibrate
 
     caught: list = []
 
-    def run(meas, prev):
-        with warnings.catch_warnings(record=True) as w:
-            warnings.simplefilter("always")
-            out = calibrate(dg.nominal, meas, x0=None if prev is None else factors_of(prev),
-                            **CALIBRATION_LOSS)  # fmt: skip
-        caught[:] = w
-        return out
+    def runner(assignment: str, x0: list[float] | None):
+        def run(meas, prev):
+            with warnings.catch_warnings(record=True) as w:
+                warnings.simplefilter("always")
+                out = calibrate(dg.nominal, meas,
+                                x0=x0 if prev is None else factors_of(prev),
+                                **CALIBRATION_LOSS, assignment=assignment)  # fmt: skip
+            caught[:] = w
+            return out
+
+        return run
+
+    def settle(assignment: str, at, x0: list[float] | None):
+        meas = calibration_measurements(dg, split_modes(dg, at))
+        return settled_calibration(dg, meas, runner(assignment, x0),
+                                   lambda c: split_modes(dg, c.params), REMATCH_GATE)  # fmt: skip
 
     try:
-        result = settled_calibration(dg, calibration_measurements(dg, split_modes(dg, dg.nominal)),
-                                     run, lambda c: split_modes(dg, c.params),
-                                     REMATCH_GATE)  # fmt: skip
-        for w in caught:
-            dg.notes.append(f"calibration: {w.message}")
-        dg.calibration = result
-        dg.params = dg.calibration.params
+        first = settle("kind", dg.nominal, None)
     except CalibrationError as exc:
         dg.notes.append(f"calibration not possible ({exc}); nominal stiffnesses used")
         dg.calibration = None
         dg.params = dg.nominal
+        return
+    warned = list(caught)
+    best = (split_cost(dg, first.params), first, warned)
+    for at, x0 in ((dg.nominal, None), (first.params, factors_of(first))):
+        try:
+            c = settle("nearest", at, x0)
+        except CalibrationError:
+            continue
+        cost = split_cost(dg, c.params)
+        if cost < best[0]:
+            best = (cost, c, list(caught))
+    _, result, warned = best
+    for w in warned:
+        dg.notes.append(f"calibration: {w.message}")
+    dg.calibration = result
+    dg.params = result.params
 
 
 def joint_calibration(dg: DiagnosisState, dof: dict, x0: list[float] | None = None):
@@ -266,23 +335,33 @@ def fit_frequencies(dg: DiagnosisState, name: str, fixed: dict) -> dict | None:
         fits.append((c, vals, dg.new_token()))
     if not fits:
         return None
+    # one universe: the base model's terms, and every estimate that a fitted model or
+    # the model without the mechanism at the fit's stiffnesses matches
     keys: dict[str, set] = {eid: set(dg.universe(eid, [fixed])) for eid in cal_ids}
     for c, vals, token in fits:
         with dg.using(c.params, token):
             for eid in cal_ids:
                 keys[eid] |= set(dg.matched(eid, {**fixed, name: vals}))
-    r0 = [dg.freq_residual(eid, k, fixed) for eid in cal_ids for k in sorted(keys[eid])]
-    c0 = float(np.sum(np.minimum(np.abs(r0), OUTLIER) ** 2))
+                keys[eid] |= set(dg.matched(eid, fixed))
+
+    def cost(effects: dict) -> float:
+        r = [dg.freq_residual(eid, k, effects) for eid in cal_ids for k in sorted(keys[eid])]
+        return float(np.sum(np.minimum(np.abs(r), OUTLIER) ** 2))
+
+    c0 = cost(fixed)
     best = None
     for c, vals, token in fits:
         with dg.using(c.params, token):
-            r1 = [dg.freq_residual(eid, k, {**fixed, name: vals})
-                  for eid in cal_ids for k in sorted(keys[eid])]  # fmt: skip
-        c1 = float(np.sum(np.minimum(np.abs(r1), OUTLIER) ** 2))
+            c1 = cost({**fixed, name: vals})
         if best is None or c1 < best[0]:
             best = (c1, c, vals, token)
     c1, c, vals, token = best
-    n = len(r0)
+    # the gain must be the mechanism's: against the better of the base calibration and
+    # the fit's own stiffnesses without the mechanism (a mechanism fitted at its bound,
+    # e.g. a rigid rope, gains nothing but the re-calibration)
+    with dg.using(c.params, token):
+        c0 = min(c0, cost(fixed))
+    n = sum(len(v) for v in keys.values())
     k = 1 + len(c.std)
     lo_ci, hi_ci = c.extra_ci95[main]
     ci = {p: [float(v), float(v)] for p, v in vals.items()}

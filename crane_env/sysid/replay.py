@@ -6,6 +6,10 @@ encoders -- and compared with the measured IMU, rope-angle and drive signals:
 per channel group ``z = rms(residual) / sqrt(noise^2 + (floor rms(signal))^2)``,
 bias removed (:mod:`crane_env.sysid.diagnosis`, module docstring). ``free_decay``
 records are not replayed (their initial disturbance is unknown).
+
+For the level check (:func:`crane_env.sysid.level.level_check`) the replay also
+returns, per IMU, the mean over the record of the measured minus the replayed
+specific force in the IMU's x and y axes (``ReplayResult.offsets``).
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from crane_env.model.extensions import build_model
 from crane_env.model.parameters import CraneParameters, OperatingPoint
 from crane_env.sysid.schema import CMD_COLUMNS
 from crane_env.sysid.terms import (
+    LEVEL_CHANNELS,
     REPLAY_FLOOR,
     REPLAY_GROUPS,
     ExperimentState,
@@ -132,8 +137,13 @@ def replay_experiment(ed: ExperimentState, effects: dict, params: CraneParameter
         nrmse[g] = math.sqrt(num / den_sig) if den_sig > 0 else 0.0
         z[g] = math.sqrt(num / den)
         scaled.append(np.concatenate(res_g) / math.sqrt(den))
+    offsets = {}
+    for imu, (cx, cy) in LEVEL_CHANNELS.items():  # the level check: gravity in x and y
+        if e.has(cx) and e.has(cy):
+            o = (float(np.mean(e.column(cx) - sim[cx])), float(np.mean(e.column(cy) - sim[cy])))
+            offsets[imu] = o
     return ReplayResult(e.id, nrmse, z, np.concatenate(scaled) if scaled else np.zeros(0),
-                        e.t, sim)  # fmt: skip
+                        e.t, sim, offsets=offsets)  # fmt: skip
 
 
 def drive_residuals(ed: ExperimentState, params: CraneParameters, tau: float) -> np.ndarray:

@@ -10,6 +10,8 @@ criteria are described in :mod:`crane_env.sysid.diagnosis`.
 
 from __future__ import annotations
 
+import copy
+import json
 import math
 
 import numpy as np
@@ -24,6 +26,7 @@ from crane_env.sysid.terms import (
     UNEXPLAINED_FACTOR,
     ModalTerm,
     chi2,
+    dof_effects,
 )
 from crane_env.util.threads import blas_threads
 
@@ -36,19 +39,40 @@ def select(dg: DiagnosisState) -> tuple[list[dict], dict, list[dict]]:
     effects: dict = {}
     findings, candidates = [], []
     remaining = list(dg.extensions)
+    #: frequency fits by (name, DOF effects held): an accepted damping or drive effect
+    #: leaves them unchanged, so the next round reuses them
+    freq_fits: dict[tuple[str, str], tuple] = {}
+
+    def freq_key(name: str) -> tuple[str, str] | None:
+        if get_extension(name).affects != "frequencies":
+            return None
+        return name, json.dumps(dof_effects(effects), sort_keys=True)
+
     while remaining:
         dg.prefetch_replays([(eid, effects) for eid in held])
         c0, n0 = chi2(dg.terms(held, effects))
         round_c = []
-        fits = dg.map(fit_task, [(name, effects) for name in remaining], "fit")
-        for name, f in zip(remaining, fits, strict=True):  # joint calibrations of the fits
-            j = None if f is None else f.pop("_joint", None)
+        todo = [n for n in remaining if freq_key(n) not in freq_fits]
+        new = dict(zip(todo, dg.map(fit_task, [(n, effects) for n in todo], "fit"),
+                       strict=True))  # fmt: skip
+        fits = []
+        for name in remaining:  # joint calibrations of the fits
+            key = freq_key(name)
+            if name in new:
+                f = new[name]
+                j = None if f is None else f.pop("_joint", None)
+                if j is not None and dg.ray_tasks is not None:  # tokens of task copies collide
+                    j = (j[0], dg.new_token())
+                if key is not None:
+                    freq_fits[key] = (copy.deepcopy(f), j)
+            else:
+                f, j = freq_fits[key]
+                f = copy.deepcopy(f)
+            fits.append(f)
             if j is None:
                 dg.joint_fits.pop(name, None)
-                continue
-            if dg.ray_tasks is not None:  # tokens drawn in task copies may collide
-                j = (j[0], dg.new_token())
-            dg.joint_fits[name] = j
+            else:
+                dg.joint_fits[name] = j
         dg.prefetch_replays([(eid, {**effects, f["effect"]: f["values"]})
                                for f in fits if f is not None for eid in held])  # fmt: skip
         for name, f in zip(remaining, fits, strict=True):
@@ -72,13 +96,19 @@ def select(dg: DiagnosisState) -> tuple[list[dict], dict, list[dict]]:
                 keys = {eid: dg.universe(eid, [effects]) for eid in held}
                 with dg.using(*pj):
                     t1 = dg.terms(held, eff)
+                    t0j = dg.terms(held, effects)
                     for eid in held:
-                        keys[eid] = sorted(set(keys[eid]) | set(dg.matched(eid, eff)))
+                        keys[eid] = sorted(set(keys[eid]) | set(dg.matched(eid, eff))
+                                           | set(dg.matched(eid, effects)))  # fmt: skip
                     t1["frequency"] = np.array([dg.freq_residual(eid, k, eff)
                                                 for eid in held for k in keys[eid]])
+                    t0j["frequency"] = np.array([dg.freq_residual(eid, k, effects)
+                                                 for eid in held for k in keys[eid]])
                 t0["frequency"] = np.array([dg.freq_residual(eid, k, effects)
                                             for eid in held for k in keys[eid]])
-                c0_, n0_ = chi2(t0)
+                # the null is the better of the base calibration and the joint
+                # stiffnesses without the mechanism: only the mechanism's gain counts
+                c0_, n0_ = min(chi2(t0), chi2(t0j))
             else:
                 t1 = dg.terms(held, eff)
             c1, n1 = chi2(t1)

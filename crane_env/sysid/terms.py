@@ -22,6 +22,14 @@ DAMPING_FLOOR_REL = 0.25  # relative floor of a model damping ratio [-] (see bel
 #: of one mode (noise over the few periods a damped structural mode lasts, close modes,
 #: amplitude dependence): the relative floor is a quarter of the model's ratio.
 REPLAY_FLOOR = 0.05  # relative model-error floor of a replayed signal [-]
+#: Floor of an IMU's mean horizontal specific force against the model's (the level check)
+#: [m/s^2]: an accelerometer's zero offset (about 5 mg, 0.05 m/s^2, for an industrial MEMS
+#: IMU) and a mounting tolerance of 0.5 deg (g sin 0.5 deg = 0.086 m/s^2) in quadrature.
+LEVEL_FLOOR = 0.1
+#: IMU -> its accelerometer channels in its own horizontal axes (the level check).
+LEVEL_CHANNELS: dict[str, tuple[str, str]] = {
+    "jib_imu": ("jib_acc_x", "jib_acc_y"), "tower_imu": ("tower_acc_x", "tower_acc_y"),
+}  # fmt: skip
 MATCH_GATE = 0.03  # estimates further than this from a model mode are not scored [-]
 DIAG_GATE = 0.15  # ... and not shown in the frequency diagnostics [-]
 #: eq. (54): estimates re-matched at the calibrated model within this (two MATCH_GATEs) [-]
@@ -108,6 +116,8 @@ class ReplayResult:
     t: np.ndarray
     signals: dict[str, np.ndarray]  # simulated channel values at the measured times
     status: str = "ok"
+    #: IMU -> mean (measured - replayed) specific force in its x and y axes [m/s^2]
+    offsets: dict[str, tuple[float, float]] = field(default_factory=dict)
 
 
 @dataclass
