@@ -82,7 +82,9 @@ no more); the reported error is ``sqrt(chi2 / N)``
 ``Q`` the ``SIGNIFICANCE`` quantile of chi-square(N): ``none`` if no extension
 is accepted and ``chi2 <= UNEXPLAINED_FACTOR Q`` (a note flags ``chi2 > Q``
 as marginal); ``explained`` if extensions were accepted and the final
-``chi2 <= UNEXPLAINED_FACTOR Q``; else ``unexplained`` (the residual stays
+``chi2 <= UNEXPLAINED_FACTOR Q`` with ``N`` the final model's terms (a model with
+new degrees of freedom is scored over the estimates it matches as well); else
+``unexplained`` (the residual stays
 well above the uncertainty). An ``unexplained`` campaign names no cause: the
 extensions accepted on the way lowered the misfit without explaining it, and
 the report lists them apart (``partial``), as a crane whose physics the library
@@ -278,6 +280,8 @@ def identify(campaign: str | os.PathLike | Campaign, extensions: Sequence[str] |
 
 def _identify(campaign, extensions, min_snr, threads=1, fan_out=None,
               quiet=True) -> IdentifyResult:  # fmt: skip
+    from scipy.stats import chi2 as chi2_dist
+
     t0 = time.perf_counter()
     camp = campaign if isinstance(campaign, Campaign) else read_campaign(campaign)
     dg = Diagnosis(camp, extensions, min_snr)
@@ -297,7 +301,7 @@ def _identify(campaign, extensions, min_snr, threads=1, fan_out=None,
         )
     findings, effects, candidates = dg.select()
     c1, n1 = chi2(dg.terms(held, effects))
-    verdict, limit = selection.verdict(dg, findings, c0, n0, c1)
+    verdict, limit = selection.verdict(dg, findings, c0, n0, c1, n1)
     out_findings = [selection.finding_entry(dg, f) for f in findings]
     level = level_check(dg, effects)
     if not all(c["passed"] for c in level.values()):
@@ -314,7 +318,8 @@ def _identify(campaign, extensions, min_snr, threads=1, fan_out=None,
     e1 = math.sqrt(c1 / max(n1, 1))
     base.update({
         "held_out": {"error": e0, "chi2": c0, "n_terms": n0, "chi2_limit": limit,
-                     "final_error": e1, "final_chi2": c1,
+                     "final_error": e1, "final_chi2": c1, "final_n_terms": n1,
+                     "final_chi2_limit": float(chi2_dist.ppf(SIGNIFICANCE, max(n1, 1))),
                      "outliers": outliers(dg.terms(held, effects)),
                      "terms": {k: len(v) for k, v in base_terms.items()}},
         "level_check": level,

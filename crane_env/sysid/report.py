@@ -147,7 +147,8 @@ def markdown_report(res: IdentifyResult) -> str:
     if r["findings"] or r.get("partial"):
         L += [
             f"Extended model on the held-out split: normalised error {ho['final_error']:.3g} "
-            f"(chi2 {ho['final_chi2']:.1f}, limit {ho['chi2_limit']:.1f}).",
+            f"(chi2 {ho['final_chi2']:.1f} over {ho['final_n_terms']} comparisons, limit "
+            f"{ho['final_chi2_limit']:.1f}).",
             "",
         ]
     if b["notes"]:

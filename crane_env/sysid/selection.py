@@ -181,14 +181,16 @@ def base_summary(dg: DiagnosisState) -> dict:
 
 
 def verdict(dg: DiagnosisState, findings: list[dict], c0: float, n0: int,
-            c1: float) -> tuple[str, float]:  # fmt: skip
+            c1: float, n1: int | None = None) -> tuple[str, float]:  # fmt: skip
     """Verdict of the diagnosis and the held-out chi-square limit.
 
-    ``c0`` over ``n0`` terms: the base model's held-out chi-square; ``c1``: the
-    final model's. With ``Q`` the ``SIGNIFICANCE`` quantile of chi-square(``n0``):
-    ``none`` without findings and ``c0 <= UNEXPLAINED_FACTOR Q`` (a note in
-    ``dg.notes`` flags ``c0 > Q`` as marginal), ``explained`` with findings and
-    ``c1 <= UNEXPLAINED_FACTOR Q``, else ``unexplained``. Returns ``(verdict, Q)``.
+    ``c0`` over ``n0`` terms: the base model's held-out chi-square; ``c1`` over
+    ``n1`` terms (default ``n0``): the final model's (a model with new degrees of
+    freedom is scored over more estimates: those it matches as well). With ``Q(n)``
+    the ``SIGNIFICANCE`` quantile of chi-square(n): ``none`` without findings and
+    ``c0 <= UNEXPLAINED_FACTOR Q(n0)`` (a note in ``dg.notes`` flags ``c0 > Q(n0)``
+    as marginal), ``explained`` with findings and ``c1 <= UNEXPLAINED_FACTOR Q(n1)``,
+    else ``unexplained``. Returns ``(verdict, Q(n0))``.
     """
     from scipy.stats import chi2 as chi2_dist
 
@@ -201,7 +203,8 @@ def verdict(dg: DiagnosisState, findings: list[dict], c0: float, n0: int,
                 f"quantile {limit:.1f} but not {UNEXPLAINED_FACTOR} times it"
             )
     else:
-        out = "explained" if c1 <= UNEXPLAINED_FACTOR * limit else "unexplained"
+        limit1 = float(chi2_dist.ppf(SIGNIFICANCE, n0 if n1 is None else n1))
+        out = "explained" if c1 <= UNEXPLAINED_FACTOR * limit1 else "unexplained"
     return out, limit
 
 

@@ -114,3 +114,22 @@ def test_diagnosis_steps_draw_a_progress_bar(monkeypatch, quiet):
     dg = types.SimpleNamespace(ray_tasks=None, quiet=quiet)
     assert DiagnosisState.map(dg, lambda d, x: 2 * x, [1, 2, 3], "estimate") == [2, 4, 6]
     assert ("identify: estimate" in out.getvalue()) is not quiet
+
+
+def test_verdict_scores_the_final_model_over_its_own_terms():
+    """A model with new DOFs is scored over more estimates: its limit is that of its terms."""
+    from types import SimpleNamespace
+
+    from scipy.stats import chi2 as chi2_dist
+
+    from crane_env.sysid.selection import verdict
+    from crane_env.sysid.terms import SIGNIFICANCE, UNEXPLAINED_FACTOR
+
+    n0, n1 = 60, 75
+    q0, q1 = (float(chi2_dist.ppf(SIGNIFICANCE, n)) for n in (n0, n1))
+    c1 = UNEXPLAINED_FACTOR * (q0 + q1) / 2  # above the base model's limit, below its own
+    dg = SimpleNamespace(notes=[])
+    found = [{"effect": "jib_radial_bending"}]
+    assert verdict(dg, found, 2 * c1, n0, c1, n1) == ("explained", q0)
+    assert verdict(dg, found, 2 * c1, n0, c1)[0] == "unexplained"  # same terms as the base
+    assert verdict(dg, [], c1, n0, c1, n1)[0] == "unexplained"  # no finding: the base's limit
