@@ -41,6 +41,7 @@ from gymnasium.utils import seeding
 from agents.bounds import drive_limit_bound
 from agents.policy import EpisodeContext, context_from_env, context_from_episode
 from agents.report import (
+    ALL_RANGES,
     RANGES,
     EpisodeResult,
     EpisodeTally,
@@ -487,8 +488,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--pretrained", action="store_true", help="include the shipped policy")
     ap.add_argument("--episodes", type=int, default=10, help="episodes per range (default: 10)")
     ap.add_argument("--seed", type=int, default=1000, help="seed of the first episode (1000)")
-    ap.add_argument("--ranges", nargs="*", default=list(RANGES), choices=RANGES,
-                    help="randomisation ranges (default: both)")
+    ap.add_argument("--ranges", nargs="*", default=list(RANGES), choices=ALL_RANGES,
+                    help="randomisation ranges (default: train held_out; also field, "
+                    "field_train: per-episode model extensions, load-cell bias, noise)")
     ap.add_argument("--json", action="store_true", help="print the records as JSON")
     ap.add_argument("--plots", metavar="DIR", default=None, help="write the figures into DIR")
     ap.add_argument("--out", metavar="PREFIX", default=None, help="write PREFIX.json and PREFIX.md")

@@ -10,6 +10,7 @@ ignore it.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -68,14 +69,20 @@ def context_from_episode(core, ep) -> EpisodeContext:
     """The :class:`EpisodeContext` of episode ``ep`` of a task core (single or vector env).
 
     The design model uses the *data sheet's* stiffnesses, not the episode's
-    randomised ones: a controller does not know the true structure.
+    randomised ones, and no model extension: a controller does not know the true
+    structure. Its payload is the load cell's reading (:attr:`Episode.payload_reading
+    <crane_env.envs.core.Episode.payload_reading>`: with the bias of the field
+    ranges, without the per-observation noise), not the true mass.
     """
     if ep.steps != 0:
         raise RuntimeError("an episode context must be taken right after the reset")
     p = core.params
     v_max = np.array([p.slewing.max_speed, p.trolley.max_speed, p.hoist.max_speed])
+    op = ep.op
+    if ep.payload_reading != op.payload_mass:  # the load cell's bias (field ranges)
+        op = dataclasses.replace(op, payload_mass=ep.payload_reading)
     return EpisodeContext(
-        model=CraneModel(p, ep.op),
+        model=CraneModel(p, op),
         start=ep.x[QA].copy(),
         target=ep.target.copy(),
         control_period=core.control_period,

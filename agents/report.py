@@ -22,8 +22,11 @@ import numpy as np
 
 from agents.bounds import time_over_bound
 
-#: Randomisation ranges of the envs, in evaluation order.
+#: Randomisation ranges evaluated by default, in evaluation order.
 RANGES = ("train", "held_out")
+#: Every range an evaluation accepts, in report order: the default ones, then the field
+#: ranges (per-episode model extensions, load-cell bias, sensor noise; crane_env.envs.field).
+ALL_RANGES = RANGES + ("field", "field_train")
 
 
 @dataclass
@@ -157,7 +160,7 @@ def paired_comparison(traces: dict, reference: str) -> list[dict]:
     names = list(dict.fromkeys(k[0] for k in traces if k[0] != reference))  # evaluation order
     if not any(k[0] == reference for k in traces):
         raise ValueError(f"--compare: {reference!r} is not among the evaluated policies")
-    for rng_name in RANGES:
+    for rng_name in ALL_RANGES:
         ref = traces.get((reference, rng_name))
         if ref is None:
             continue
@@ -243,7 +246,7 @@ def plots(traces: dict, records: list[dict], folder: str | os.PathLike) -> list[
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     written = []
-    for rng_name in RANGES:
+    for rng_name in ALL_RANGES:
         items = [(k[0], v) for k, v in traces.items() if k[1] == rng_name]
         if not items:
             continue
@@ -274,8 +277,11 @@ def plots(traces: dict, records: list[dict], folder: str | os.PathLike) -> list[
         written.append(p)
     fig, ax = plt.subplots(figsize=(9, 4))
     names = sorted({r["policy"] for r in records})
-    width = 0.4
-    for k, rng_name in enumerate(RANGES):
+    # the default ranges always (as bars of zero if not evaluated), the field ones if evaluated
+    ranges = list(RANGES) + [r for r in ALL_RANGES[len(RANGES):]
+                             if any(rec["range"] == r for rec in records)]  # fmt: skip
+    width = 0.8 / max(len(ranges), 1)
+    for k, rng_name in enumerate(ranges):
         vals = [
             next(
                 (
@@ -288,7 +294,8 @@ def plots(traces: dict, records: list[dict], folder: str | os.PathLike) -> list[
             for n in names
         ]
         ax.bar(np.arange(len(names)) + k * width, vals, width, label=rng_name)
-    ax.set_xticks(np.arange(len(names)) + width / 2, names, rotation=30, ha="right", fontsize=8)
+    ticks = np.arange(len(names)) + width * (len(ranges) - 1) / 2
+    ax.set_xticks(ticks, names, rotation=30, ha="right", fontsize=8)
     ax.set_ylabel("mean residual sway [m]")
     ax.legend()
     fig.tight_layout()

@@ -26,8 +26,9 @@ class ResidualSwayBatch:
     :meth:`step` brakes all rows for one control period in one compiled call and
     measures their sway as the serial metric does (bit for bit: the same brake
     command, integrator and points kernel per row); :attr:`done` holds the ended
-    windows' sway by key. Episodes with the ``drive_lag`` effect, and any added
-    while every row is busy, are measured at once by the serial metric.
+    windows' sway by key. Episodes with a drive lag (the ``drive_lag`` effect or a
+    field range's draw), and any added while every row is busy, are measured at
+    once by the serial metric.
     """
 
     def __init__(self, core, capacity: int) -> None:
@@ -42,7 +43,7 @@ class ResidualSwayBatch:
     def add(self, key, ep) -> None:
         """Start the residual-sway window of episode ``ep`` (at its end) under ``key``."""
         free = np.flatnonzero(~self.busy)
-        if self.core.drive_lag_tau is not None or len(free) == 0:
+        if ep.lag is not None or len(free) == 0:
             self.done[key] = residual_sway(self.core, ep)
             return
         i = int(free[0])

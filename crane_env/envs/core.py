@@ -132,6 +132,16 @@ class Episode:
     #: (3,) drive-lag output [rad/s^2, m/s^2, m/s^2] (``drive_lag`` effect; zero at the
     #: reset: drives at rest); None without the effect
     lag: np.ndarray | None = None
+    tau: float | None = None  # [s] the drive lag's time constant (None: no lag)
+    #: [kg] payload the load cell reports, without its noise (None: the true payload)
+    load_cell: float | None = None
+    #: standard deviations of the observation noise (None: no noise)
+    noise_sd: np.ndarray | None = None
+
+    @property
+    def payload_reading(self) -> float:
+        """[kg] The payload the load cell reports (its bias, not its noise)."""
+        return self.op.payload_mass if self.load_cell is None else self.load_cell
 
 
 class TaskCore:
@@ -193,28 +203,9 @@ class TaskCore:
             imu_positions if imu_positions is not None else (params.l_j, params.h_tl + params.h_tu),
             float,
         )
-        n = self.noise or {}
-        self._noise_sd = np.array(
-            [
-                n.get(k, 0.0)
-                for k in (
-                    "encoder",
-                    "speed",
-                    "encoder",
-                    "encoder",
-                    "speed",
-                    "encoder",
-                    "encoder",
-                    "speed",
-                    "rope_angle",
-                    "rope_angle",
-                    "rope_rate",
-                    "rope_rate",
-                )
-            ]
-            + [n.get("gyro", 0.0)] * 6
-            + [n.get("load_cell", 0.0), 0.0, 0.0, 0.0]
-        )
+        self._noise_sd = _noise_vector(self.noise or {})
+        # the field ranges' sensor_noise entry scales these (the env's noise, else the default)
+        self._field_noise_sd = _noise_vector(self.noise or DEFAULT_NOISE)
         if len(modal_grid) != 2 or min(modal_grid) < 2:
             raise ValueError(f"modal_grid must be two node counts >= 2, got {modal_grid}")
         self.modal_grid = (int(modal_grid[0]), int(modal_grid[1]))
@@ -239,6 +230,22 @@ class TaskCore:
             self.damping["pendulum"] = effects["pendulum_damping"]["zeta_p"]
         # the ones that add degrees of freedom go to extensions.build_model
         self.effects = {k: v for k, v in effects.items() if k in DOF_EXTENSIONS}
+        # extensions drawn per episode (field ranges): not also fixed by effects=
+        drawn_ext = rnd.drawn_extensions(self.randomization)
+        if drawn_ext & set(effects):
+            raise ValueError(
+                f"effects {sorted(drawn_ext & set(effects))} are drawn per episode by the "
+                "randomization table: set them in one place"
+            )
+        #: True if the episodes have a drive lag (effects= or a drawn drive_lag_tau)
+        self.lagged = self.drive_lag_tau is not None or "drive_lag" in drawn_ext
+        # drawn extra DOFs: one integrator step for the whole range (crane_env.envs.field)
+        self._drawn_dofs = bool(drawn_ext & set(DOF_EXTENSIONS))
+        self._range_dt = dt
+        if dt is None and self._drawn_dofs:
+            from crane_env.envs.field import common_step
+
+            self._range_dt = common_step(self.randomization, params, self.effects)
         self.tol_pos = float(position_tolerance)
         self.tol_sway = float(sway_tolerance)
         self.hold_time = float(hold_time)
@@ -278,17 +285,25 @@ class TaskCore:
         return float(spec)
 
     def new_episode(self, rng: np.random.Generator, options: dict | None = None) -> Episode:
-        """Draw an episode (all draws from ``rng``, in a fixed order) and build its model."""
+        """Draw an episode (all draws from ``rng``, in a fixed order) and build its model.
+
+        Order: the table's entries (payload mass last), the initial sway's phases, then
+        the field keys present (:data:`crane_env.envs.randomization.FIELD_KEYS`); with a
+        ``seed_stream`` all of them from :func:`crane_env.envs.randomization.stream_generator`.
+        """
         table = dict(self.randomization)
         for key, spec in (options or {}).items():
-            if key not in table:
-                raise ValueError(f"unknown reset option {key!r}; known: {sorted(table)}")
-            table[key] = rnd.validate_spec(key, spec)
+            if key not in table or key == "seed_stream":
+                known = sorted(set(table) - {"seed_stream"})
+                raise ValueError(f"unknown reset option {key!r}; known: {known}")
+            table[key] = rnd.validate_entry(key, spec)
+        if "seed_stream" in table:
+            rng = rnd.stream_generator(rng, table["seed_stream"])
         p = self.params
         tr_lo, tr_hi = p.trolley.min_position, p.trolley.max_position
         l_lo, l_hi = p.hoist.min_position, p.hoist.max_position
         d: dict[str, float] = {}
-        order = [k for k in table if k != "payload_mass"]
+        order = [k for k in table if k not in rnd.LATE_KEYS]
         for key in order:
             d[key] = self._draw(rng, key, table[key])
         x_start = float(np.clip(d["trolley_start"], tr_lo, tr_hi))
@@ -300,19 +315,33 @@ class TaskCore:
                 f"payload_mass {d['payload_mass']} kg exceeds the load chart ({cap:.0f} kg at "
                 f"{max(x_start, x_target)} m)"
             )
+        phases = (  # [rad] directions of the initial sway and sling sway (sway damping)
+            rng.uniform(0.0, 2.0 * math.pi),
+            rng.uniform(0.0, 2.0 * math.pi) if self.task == "sway_damping" else 0.0,
+        )
+        for key in rnd.FIELD_KEYS:  # after every other draw: see the randomization module
+            if key in table:
+                d[key] = self._draw(rng, key, table[key])
         scales = {k.removeprefix("stiffness_"): d[k] for k in rnd.STIFFNESS_KEYS}
         params = p.scaled(1.0, **scales)
         op = OperatingPoint(d["payload_mass"], d["hook_mass"], d["sling_length"])
         kw = {} if self.dt is None else {"dt": self.dt}
-        if self.effects:
+        effects = self.effects
+        if self._drawn_dofs:  # extra DOFs drawn per episode: the range's one step
+            from crane_env.envs.field import dof_effects, episode_parameters
+
+            effects = {**effects, **dof_effects(d, p)}
+            params = episode_parameters(params, d)
+            kw = {"dt": self._range_dt}
+        if effects:
             from crane_env.model.extensions import build_model
 
-            model = build_model(params, op, self.effects, **kw)
-            if self.dt is None:  # stiff extra DOFs: a divisor of the default step that is stable
+            model = build_model(params, op, effects, **kw)
+            if not kw:  # stiff extra DOFs: a divisor of the default step that is stable
                 dt0 = model.dt
                 n = math.ceil(dt0 / model.stable_step(x_start, l_lo) - 1e-9)
                 if n > 1:
-                    model = build_model(params, op, self.effects, dt0 / n)
+                    model = build_model(params, op, effects, dt0 / n)
         else:
             model = CraneModel(params, op, **kw)
         l0 = float(np.clip(d["rope_length"], l_lo, l_hi))
@@ -325,14 +354,23 @@ class TaskCore:
         # the modal basis covers the whole trolley travel and hoist range: a policy may go anywhere
         grid = self.modal_grid
         energy = ModalEnergy(model=model, n_trolley=grid[0], n_rope=grid[1])
-        if any(z > 0.0 for z in self.damping.values()):  # modal damping, eq. (40)
+        damping = self.damping
+        if "zeta_s" in d or "zeta_p" in d:  # drawn per episode: they override the env's
+            damping = {**damping, "structural": d.get("zeta_s", damping["structural"])}
+            if "zeta_p" in d:
+                damping["pendulum"] = d["zeta_p"]
+        if any(z > 0.0 for z in damping.values()):  # modal damping, eq. (40)
             from crane_env.sysid.virtual import apply_damping
 
-            apply_damping(model, x_start, l0, self.damping)
+            apply_damping(model, x_start, l0, damping)
             model.D = model.D + getattr(model, "gear_damping", 0.0)  # slewing_compliance
-        x = self._initial_state(rng, model, d, x_start, l0)
+        x = self._initial_state(phases, model, d, x_start, l0)
         rest_t = model.rest_state(gamma=target[0], x_tr=target[1], l=target[2])
         target_point = model.points(rest_t)["payload"]
+        if "sensor_noise" in d and not self.full_state:  # the full state is exact
+            noise_sd = self._field_noise_sd * d["sensor_noise"]
+        else:
+            noise_sd = self._noise_sd if self.noise is not None else None
         ep = Episode(
             drawn=d,
             params=params,
@@ -342,12 +380,19 @@ class TaskCore:
             target=target,
             target_point=target_point,
             x=x,
-            lag=None if self.drive_lag_tau is None else np.zeros(3),
+            lag=np.zeros(3) if self.lagged else None,
+            tau=d.get("drive_lag_tau", self.drive_lag_tau),
+            load_cell=(
+                d["payload_mass"] * (1.0 + d["load_cell_bias"]) if "load_cell_bias" in d else None
+            ),
+            noise_sd=noise_sd,
         )
         ep.distance = self._distance(ep, model.points(x)["payload"])
         return ep
 
-    def _initial_state(self, rng, model: CraneModel, d: dict, x_tr: float, l: float) -> np.ndarray:
+    def _initial_state(
+        self, phases: tuple[float, float], model: CraneModel, d: dict, x_tr: float, l: float
+    ) -> np.ndarray:
         if (
             self.task == "sway_damping"
             and d.get("lift_off", 0.0) > 0.5
@@ -361,12 +406,11 @@ class TaskCore:
         else:
             x = model.rest_state(x_tr=x_tr, l=l)
         sway = d.get("initial_sway", 0.0)
-        ang = rng.uniform(0.0, 2.0 * math.pi)
+        ang, ang2 = phases  # [rad] directions of the initial sway and sling sway
         x[_PHI_X] += sway * math.cos(ang)
         x[_PHI_Y] += sway * math.sin(ang)
         if self.task == "sway_damping":
             s2 = d.get("initial_sling_sway", 0.0)
-            ang2 = rng.uniform(0.0, 2.0 * math.pi)
             if model.op.payload_mass > 0:
                 x[_PSI_X] += x[_PHI_X] + s2 * math.cos(ang2)
                 x[_PSI_Y] += x[_PHI_Y] + s2 * math.sin(ang2)
@@ -407,7 +451,7 @@ class TaskCore:
             lag = ep.lag.copy()
             applied = np.empty(3)
             status, n_sat = _k.integrate_lagged(
-                m.variant_index, x_new, a_cmd, lag, self.drive_lag_tau, m.p, m.D, m.frozen, m.lim,
+                m.variant_index, x_new, a_cmd, lag, ep.tau, m.p, m.D, m.frozen, m.lim,
                 m.dt, n_steps, applied, m.tab_a, m.tab_b,
             )  # fmt: skip
             if status == _k.OK:
@@ -424,6 +468,8 @@ class TaskCore:
             "target_point": ep.target_point.copy(),
             "payload_mass": ep.op.payload_mass,
         }
+        if ep.load_cell is not None:  # field ranges: what the load cell reports [kg]
+            info["load_cell_payload"] = ep.load_cell
         if ep.lag is not None:
             info["drive_lag_state"] = ep.lag.copy()
         return info
@@ -440,9 +486,9 @@ class TaskCore:
             out[N_X + 3 :] = (ep.op.payload_mass, ep.op.hook_mass, ep.op.sling_length)
             out[_GAMMA] = (x[_GAMMA] - ep.target[0] + math.pi) % (2.0 * math.pi) - math.pi
         else:
-            _default_obs(x, ep.target, sens, ep.op.payload_mass, ep.last_action, out)
-            if self.noise is not None:
-                out += self._noise_sd * rng.standard_normal(out.shape)
+            _default_obs(x, ep.target, sens, ep.payload_reading, ep.last_action, out)
+            if ep.noise_sd is not None:
+                out += ep.noise_sd * rng.standard_normal(out.shape)
         np.clip(out, self.obs_low, self.obs_high, out=out)
         return out.astype(np.float32)
 
@@ -556,6 +602,17 @@ class TaskCore:
         if terminated:
             info["termination_reason"] = ep.done_reason
         return float(sum(terms.values())), terminated, info
+
+
+def _noise_vector(noise: dict[str, float]) -> np.ndarray:
+    """Standard deviations of the default observation's noise (OBS_FIELDS order)."""
+    keys = ("encoder", "speed", "encoder", "encoder", "speed", "encoder", "encoder", "speed",
+            "rope_angle", "rope_angle", "rope_rate", "rope_rate")  # fmt: skip
+    return np.array(
+        [noise.get(k, 0.0) for k in keys]
+        + [noise.get("gyro", 0.0)] * 6
+        + [noise.get("load_cell", 0.0), 0.0, 0.0, 0.0]
+    )
 
 
 @njit(cache=True)

@@ -57,7 +57,7 @@ def residual_sway(core, ep, speeds: list | None = None) -> float:
     pts = np.zeros((1, 3, 6))
     sens = np.zeros((1, 12))
     for _ in range(round(RESIDUAL_WINDOW_S / dt)):
-        v = ep.x[QA_DOT] if ep.lag is None else ep.x[QA_DOT] + core.drive_lag_tau * ep.lag
+        v = ep.x[QA_DOT] if ep.lag is None else ep.x[QA_DOT] + ep.tau * ep.lag
         brake = np.clip(-v / dt, -core.a_max, core.a_max)
         status, _, _ = core.advance(ep, brake, per)
         if status != _k.OK:

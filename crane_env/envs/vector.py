@@ -5,9 +5,15 @@ vectorization_mode="vector_entry_point")`` builds :class:`CraneVectorEnv`:
 each sub-environment draws its own episode (own parameters, operating point,
 modal basis) from its own generator, and the physics of all N advances in one
 call of :func:`crane_env.model.kernels.integrate_batch` (with the ``drive_lag``
-effect :func:`crane_env.model.kernels.integrate_batch_lagged`, one lag state per
-row, zeroed when the row resets). Seeded with ``seed``, sub-env ``i`` behaves
-exactly like a single env reset with ``seed + i``.
+effect :func:`crane_env.model.kernels.integrate_batch_lagged`, one lag state and
+time constant per row, the lag zeroed when the row resets). Seeded with ``seed``,
+sub-env ``i`` behaves exactly like a single env reset with ``seed + i``.
+
+The field ranges draw the model extensions per episode
+(:mod:`crane_env.envs.field`): every episode of such a range is the extended
+kernel variant with the same integrator step, so a row that resets replaces
+its parameter vector (extra stiffnesses included), damping matrix and drive
+lag time constant in the batch, and the batch stays one compiled call.
 """
 
 from __future__ import annotations
@@ -88,10 +94,10 @@ class CraneVectorEnv(VectorEnv):
         self._S = np.tile(self.core.imu, (num_envs, 1))
         self._done = np.zeros(num_envs, dtype=bool)
         self._obs = np.zeros((num_envs, len(self.core.obs_low)), dtype=np.float32)
-        tau = self.core.drive_lag_tau
-        # drive_lag: per-row lag output [rad/s^2, m/s^2, m/s^2] and time constant [s]
-        self._lag = None if tau is None else np.zeros((num_envs, 3))
-        self._tau = None if tau is None else np.full(num_envs, tau)
+        lagged = self.core.lagged
+        # drive lag: per-row lag output [rad/s^2, m/s^2, m/s^2] and time constant [s]
+        self._lag = np.zeros((num_envs, 3)) if lagged else None
+        self._tau = np.zeros(num_envs) if lagged else None
 
     # ------------------------------------------------------------------ helpers
     def _new_episode(self, i: int, options: dict | None) -> None:
@@ -107,6 +113,7 @@ class CraneVectorEnv(VectorEnv):
         self.X[i] = ep.x
         if self._lag is not None:
             self._lag[i] = ep.lag  # zero: drives at rest
+            self._tau[i] = ep.tau  # the env's, or the episode's draw (field ranges)
 
     def _kernel_observe(self) -> None:
         """Points and IMU signals of all rows in one compiled call; sync the episode states."""

@@ -43,9 +43,8 @@ from scipy.signal import find_peaks
 
 
 # ====================================================================== FFT
-def fft_spectrum(
-    x: np.ndarray, fs: float, window: str = "hann", pad: int = 8
-) -> tuple[np.ndarray, np.ndarray]:
+def fft_spectrum(x: np.ndarray, fs: float, window: str = "hann", pad: int = 8
+                 ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """One-sided amplitude spectrum of a (mean-removed) record.
 
     Parameters
@@ -74,16 +73,9 @@ def fft_spectrum(
     return np.fft.rfftfreq(nfft, 1.0 / fs), 2.0 * np.abs(X) / w.sum()
 
 
-def fft_peaks(
-    x: np.ndarray,
-    fs: float,
-    n_peaks: int | None = None,
-    fmin: float = 0.0,
-    fmax: float | None = None,
-    window: str = "hann",
-    pad: int = 8,
-    rel_height: float = 0.05,
-) -> list[tuple[float, float]]:
+def fft_peaks(x: np.ndarray, fs: float, n_peaks: int | None = None, fmin: float = 0.0,
+              fmax: float | None = None, window: str = "hann", pad: int = 8,
+              rel_height: float = 0.05) -> list[tuple[float, float]]:  # fmt: skip
     """Peaks of the spectrum, the paper's FFT frequency identification.
 
     Each local maximum above ``rel_height`` x the largest in ``[fmin, fmax]``
@@ -182,10 +174,15 @@ def _oscillatory(s: np.ndarray, fmin: float, fmax: float, zeta_max: float) -> np
     return s[np.argsort(np.abs(s))]
 
 
+#: Largest exponent -sigma t in the design matrix [-]: a trial step that makes a pole grow
+#: fast gets a finite, huge residual and is rejected (no fitted mode comes near the cap).
+GROWTH_CAP = 50.0
+
+
 def _basis(t: np.ndarray, sig: np.ndarray, om: np.ndarray, offset: bool) -> np.ndarray:
     """Design matrix (n, 2K [+1]) of the damped cos/sin pairs [and the offset]."""
     K = len(sig)
-    e = np.exp(-np.outer(t, sig))
+    e = np.exp(np.minimum(-np.outer(t, sig), GROWTH_CAP))
     ph = np.outer(t, om)
     B = np.empty((len(t), 2 * K + int(offset)))
     np.multiply(e, np.cos(ph), out=B[:, 0 : 2 * K : 2])
