@@ -32,6 +32,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from crane_env.model.extensions import available_extensions, get_extension
 from crane_env.sysid.decoys import DECOY_KINDS, decoy_campaign
 from crane_env.sysid.diagnosis import diagnosis_failures, identify
@@ -120,16 +122,16 @@ def markdown(rows: list[dict], cases: list[str]) -> str:
     L = ["# identify seed survey", "",
          "Acceptance: hidden effects named, main parameter within 20 %, positive "
          "held-out gain; `none` with no hidden effect. Made by `benchmarks/identify_seeds.py`.",
-         "", "| case | passed | failing seeds | mean identify time [s] |",
-         "|---|---|---|---|"]  # fmt: skip
+         "", "| case | passed | main parameter error (median / max) | failing seeds "
+         "| mean identify time [s] |", "|---|---|---|---|---|"]  # fmt: skip
     for case in cases:
         rs = sorted((r for r in rows if r["case"] == case), key=lambda r: r["seed"])
         if not rs:
             continue
         bad = [str(r["seed"]) for r in rs if not r["ok"]]
         t = sum(r["identify_seconds"] for r in rs) / len(rs)
-        L.append(f"| {case} | {sum(r['ok'] for r in rs)}/{len(rs)} | {', '.join(bad) or '-'} "
-                 f"| {t:.0f} |")  # fmt: skip
+        L.append(f"| {case} | {sum(r['ok'] for r in rs)}/{len(rs)} | {parameter_error(rs)} "
+                 f"| {', '.join(bad) or '-'} | {t:.0f} |")  # fmt: skip
     L += ["", "| case | seed | ok | verdict | named | estimate / true | held-out gain | "
           "failures |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in sorted(rows, key=lambda r: (cases.index(r["case"]) if r["case"] in cases
@@ -140,6 +142,20 @@ def markdown(rows: list[dict], cases: list[str]) -> str:
                  f"{r['verdict']} | {', '.join(r['named']) or '-'} | {ratios or '-'} | "
                  f"{gains or '-'} | {'; '.join(r['failures']) or '-'} |")  # fmt: skip
     return "\n".join(L) + "\n"
+
+
+def parameter_error(rows: list[dict]) -> str:
+    """Median and largest ``|estimate / true - 1|`` of the hidden effects' main parameters
+    over ``rows``, in per cent, and how many were found ("-": nothing hidden)."""
+    ratios = [d["ratio"] for r in rows for d in r["effects"].values() if "ratio" in d]
+    n = sum(len(r["effects"]) for r in rows)
+    if n == 0:
+        return "-"
+    if not ratios:
+        return f"not found (0 of {n})"
+    err = sorted(100.0 * abs(x - 1.0) for x in ratios)
+    med = float(np.median(err))
+    return f"{med:.1f} / {err[-1]:.1f} % ({len(err)} of {n} found)"
 
 
 def parse_seeds(text: str) -> list[int]:

@@ -133,3 +133,23 @@ def test_verdict_scores_the_final_model_over_its_own_terms():
     assert verdict(dg, found, 2 * c1, n0, c1, n1) == ("explained", q0)
     assert verdict(dg, found, 2 * c1, n0, c1)[0] == "unexplained"  # same terms as the base
     assert verdict(dg, [], c1, n0, c1, n1)[0] == "unexplained"  # no finding: the base's limit
+
+
+def test_survey_table_gives_the_main_parameter_error():
+    """The survey's per-case line: median and largest |estimate / true - 1| of what was found."""
+    from benchmarks.identify_seeds import markdown, parameter_error
+
+    def row(seed, ratio, ok=True):
+        eff = {"parameter": "tau", "true": 0.3}
+        if ratio is not None:
+            eff.update(ratio=ratio, estimate=0.3 * ratio, gain=0.5)
+        return {"case": "drive_lag", "seed": seed, "ok": ok, "failures": [] if ok else ["x"],
+                "verdict": "explained", "named": ["drive_lag"] if ratio else [],
+                "effects": {"drive_lag": eff}, "identify_seconds": 10.0}  # fmt: skip
+
+    rows = [row(1, 1.02), row(2, 0.95), row(3, 1.10), row(4, None, ok=False)]
+    assert parameter_error(rows) == "5.0 / 10.0 % (3 of 4 found)"
+    assert parameter_error([row(4, None, ok=False)]) == "not found (0 of 1)"
+    assert parameter_error([{**row(5, None), "effects": {}}]) == "-"
+    assert "| drive_lag | 3/4 | 5.0 / 10.0 % (3 of 4 found) | 4 | 10 |" in markdown(rows,
+                                                                                 ["drive_lag"])
