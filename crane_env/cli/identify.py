@@ -26,6 +26,9 @@ def register(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--ray", default=None, metavar="ADDRESS",
                    help="fan the experiments out as Ray tasks on a cluster: auto, "
                    "ray://host:10001, or local (pip install 'crane-env[ray]')")  # fmt: skip
+    p.add_argument("-j", "--workers", type=int, default=1, metavar="N",
+                   help="processes for the experiments and the extension fits on this "
+                   "machine (default 1; the report is the same)")  # fmt: skip
     p.add_argument("--max-retries", type=int, default=2,
                    help="retries of a failed Ray task before the diagnosis fails")
     p.add_argument("--flag-outliers", action="store_true",
@@ -51,6 +54,8 @@ def run(args: argparse.Namespace) -> int:
                     f"--extensions: {e!r} is not yet available (needs extra "
                     "degrees of freedom in the derivation)"
                 )
+    if getattr(args, "workers", 1) < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
     if getattr(args, "max_retries", 2) < 0:
         raise ValueError(f"--max-retries must be >= 0, got {args.max_retries}")
     from crane_env.util.raytools import RayTaskFailed
@@ -64,7 +69,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         res = identify(campaign, ext, ray_address=getattr(args, "ray", None),
                        max_retries=getattr(args, "max_retries", 2),
-                       quiet=getattr(args, "quiet", False))  # fmt: skip
+                       quiet=getattr(args, "quiet", False),
+                       workers=getattr(args, "workers", 1))  # fmt: skip
     except ImportError as exc:  # --ray without the extra: the install hint
         print(f"crane-env identify: error: {exc}", file=sys.stderr)
         return 2

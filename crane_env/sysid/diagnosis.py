@@ -224,7 +224,8 @@ class IdentifyResult:
 
 def identify(campaign: str | os.PathLike | Campaign, extensions: Sequence[str] | None = None,
              min_snr: float = MIN_SNR, threads: int | None = 1, ray_address: str | None = None,
-             max_retries: int = 2, quiet: bool = True) -> IdentifyResult:  # fmt: skip
+             max_retries: int = 2, quiet: bool = True, workers: int = 1
+             ) -> IdentifyResult:  # fmt: skip
     """Diagnose a campaign (module docstring): verdict, findings, base model errors.
 
     Parameters
@@ -247,6 +248,10 @@ def identify(campaign: str | os.PathLike | Campaign, extensions: Sequence[str] |
     max_retries
         Retries of a failed Ray task; one that still fails raises
         :class:`crane_env.util.raytools.RayTaskFailed` (nothing is dropped).
+    workers
+        Processes for the per-experiment work and the extension fits (forked copies
+        of the diagnosis, :mod:`crane_env.util.forkmap`; POSIX). The report is the
+        serial one. 1: all in this process.
     quiet
         No progress bars (False: one per step on standard error when it is a
         terminal; ``crane-env identify`` draws them unless ``--quiet``).
@@ -275,11 +280,11 @@ def identify(campaign: str | os.PathLike | Campaign, extensions: Sequence[str] |
         connect(ray_address)
         fan_out = {"max_retries": int(max_retries)}
     with blas_threads(threads):
-        return _identify(campaign, extensions, min_snr, threads, fan_out, quiet)
+        return _identify(campaign, extensions, min_snr, threads, fan_out, quiet, workers)
 
 
 def _identify(campaign, extensions, min_snr, threads=1, fan_out=None,
-              quiet=True) -> IdentifyResult:  # fmt: skip
+              quiet=True, workers=1) -> IdentifyResult:  # fmt: skip
     from scipy.stats import chi2 as chi2_dist
 
     t0 = time.perf_counter()
@@ -287,6 +292,7 @@ def _identify(campaign, extensions, min_snr, threads=1, fan_out=None,
     dg = Diagnosis(camp, extensions, min_snr)
     dg.threads = threads
     dg.ray_tasks = fan_out
+    dg.workers = max(1, int(workers))
     dg.quiet = quiet
     dg.estimate()
     dg.calibrate()

@@ -61,7 +61,7 @@ def select(dg: DiagnosisState) -> tuple[list[dict], dict, list[dict]]:
             if name in new:
                 f = new[name]
                 j = None if f is None else f.pop("_joint", None)
-                if j is not None and dg.ray_tasks is not None:  # tokens of task copies collide
+                if j is not None and dg.fans_out:  # tokens drawn in task copies collide
                     j = (j[0], dg.new_token())
                 if key is not None:
                     freq_fits[key] = (copy.deepcopy(f), j)

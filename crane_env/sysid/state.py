@@ -80,37 +80,47 @@ class DiagnosisState:
         self.cal_extras: dict | None = None
         self.threads: int | None = 1
         self.ray_tasks: dict | None = None  # {"max_retries": n}: fan out as Ray tasks
+        #: processes of :meth:`map` (forked copies of this diagnosis; 1: serial)
+        self.workers = 1
         #: no progress bar (one is drawn on standard error only when it is a terminal)
         self.quiet = False
 
     # ------------------------------------------------------------- fan-out
     def map(self, fn: Callable, items: Sequence, what: str) -> list:
-        """``[fn(self, item) for item in items]``, as Ray tasks when ``ray_tasks`` is set.
+        """``[fn(self, item) for item in items]``: serially, in ``workers`` forked
+        processes, or as Ray tasks when ``ray_tasks`` is set.
 
-        Serially, a progress bar per step on standard error (``what``; only on a
-        terminal, never with ``quiet``).
+        Serially and in worker processes, a progress bar per step on standard error
+        (``what``; only on a terminal, never with ``quiet``).
 
-        The tasks get a copy of this diagnosis (put in the object store once per
-        call) and return plain results that are merged here in input order, so
-        the outcome is the serial one. ``fn`` must be a module-level function.
+        The tasks get a copy of this diagnosis (forked, or put in Ray's object store
+        once per call) and return plain results that are merged here in input order,
+        so the outcome is the serial one. ``fn`` must be a module-level function.
         """
         items = list(items)
-        if self.ray_tasks is None or len(items) < 2:
-            from crane_env.util.progress import progress
+        if self.ray_tasks is not None and len(items) >= 2:
+            from crane_env.util.raytools import ray_map
 
-            with progress(total=len(items), desc=f"identify: {what}", quiet=self.quiet) as bar:
-                out = []
-                for it in items:
-                    out.append(fn(self, it))
-                    bar.update()
-            return out
-        from crane_env.util.raytools import ray_map
+            return ray_map(fn, items, shared=self, what=what, **self.ray_tasks)
+        from crane_env.util.forkmap import fork_imap
+        from crane_env.util.progress import progress
 
-        return ray_map(fn, items, shared=self, what=what, **self.ray_tasks)
+        with progress(total=len(items), desc=f"identify: {what}", quiet=self.quiet) as bar:
+            out = []
+            for r in fork_imap(fn, items, self, self.workers, child_setup=_serial_copy):
+                out.append(r)
+                bar.update()
+        return out
+
+    @property
+    def fans_out(self) -> bool:
+        """Whether :meth:`map` runs its tasks in copies of this diagnosis."""
+        return self.ray_tasks is not None or self.workers > 1
 
     def __getstate__(self) -> dict:
         d = dict(self.__dict__)
         d["ray_tasks"] = None  # a shipped copy computes serially
+        d["workers"] = 1
         d["quiet"] = True  # ... and draws no progress bar
         return d
 
@@ -264,6 +274,12 @@ class DiagnosisState:
         keys = [(eid, k) for eid in ids for k in self.universe(eid, effects_list)]
         return [np.array([self.freq_residual(eid, k, eff) for eid, k in keys])
                 for eff in effects_list]  # fmt: skip
+
+
+def _serial_copy(dg: DiagnosisState) -> None:
+    """In a worker process: its copy maps serially and draws no progress bar."""
+    dg.workers = 1
+    dg.quiet = True
 
 
 # ======================================================= fan-out task

@@ -153,3 +153,16 @@ def test_survey_table_gives_the_main_parameter_error():
     assert parameter_error([{**row(5, None), "effects": {}}]) == "-"
     assert "| drive_lag | 3/4 | 5.0 / 10.0 % (3 of 4 found) | 4 | 10 |" in markdown(rows,
                                                                                  ["drive_lag"])
+
+
+def test_identify_in_worker_processes_gives_the_serial_report(tmp_path):
+    """``workers=2`` (forked copies of the diagnosis) reproduces the serial report exactly,
+    frequency-extension fits and their joint calibrations included."""
+    from crane_env.sysid.diagnosis import identify
+    from crane_env.sysid.virtual import hidden_effect_campaign
+
+    vc, _ = hidden_effect_campaign(tmp_path / "c", 1, ("rope_elasticity",), ideal=True)
+    a = identify(vc.path, extensions=["rope_elasticity", "drive_lag"])
+    b = identify(vc.path, extensions=["rope_elasticity", "drive_lag"], workers=2)
+    assert a.report == b.report
+    assert [f["effect"] for f in a.report["findings"]] == ["rope_elasticity"]

@@ -20,9 +20,11 @@ from crane_env.sysid.decoys import DECOY_KINDS, decoy_campaign
 from crane_env.sysid.diagnosis import diagnosis_failures, identify
 from crane_env.sysid.virtual import HIDDEN_RANGES, hidden_effect_campaign
 
-pytestmark = pytest.mark.slow  # about a minute per diagnosis; not yet passing on every seed
-
 SEEDS = (11, 12)
+#: The one realistic diagnosis of the default suite (about a minute): a damping effect on
+#: a crane 20 % off its data sheet, where a weak base calibration once let a rigid rope
+#: gain by its re-calibrated stiffnesses alone. Every other case and seed is ``slow``.
+DEFAULT_CASE = ("structural_damping", 11)
 #: Experiments per campaign: half a field campaign, except where the evidence lives in
 #: a mode few records show (the slewing gear's own mode after emergency stops, which
 #: both splits need).
@@ -35,8 +37,9 @@ def _names(case: str) -> tuple[str, ...]:
     return () if case == "none" else (case,)
 
 
-@pytest.mark.parametrize("seed", SEEDS)
-@pytest.mark.parametrize("case", CASES)
+@pytest.mark.parametrize(("case", "seed"), [
+    pytest.param(c, s, marks=() if (c, s) == DEFAULT_CASE else pytest.mark.slow)
+    for c in CASES for s in SEEDS])  # fmt: skip
 def test_hidden_effect_on_a_realistic_campaign(tmp_path, case, seed):
     n = N_EXPERIMENTS.get(case, DEFAULT_N)
     vc, effects = hidden_effect_campaign(tmp_path / "c", seed, _names(case), n_experiments=n)
@@ -46,6 +49,7 @@ def test_hidden_effect_on_a_realistic_campaign(tmp_path, case, seed):
         [(c["effect"], c.get("delta_bic"), c.get("held_out")) for c in rep["base"]["candidates"]])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", SEEDS)
 @pytest.mark.parametrize("kind", DECOY_KINDS)
 def test_physics_outside_the_library_is_unexplained(tmp_path, kind, seed):
