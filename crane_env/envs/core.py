@@ -137,6 +137,8 @@ class Episode:
     load_cell: float | None = None
     #: standard deviations of the observation noise (None: no noise)
     noise_sd: np.ndarray | None = None
+    #: the episode's own generator (``seed_stream``), also for its noise; None: the env's
+    rng: np.random.Generator | None = None
 
     @property
     def payload_reading(self) -> float:
@@ -297,8 +299,9 @@ class TaskCore:
                 known = sorted(set(table) - {"seed_stream"})
                 raise ValueError(f"unknown reset option {key!r}; known: {known}")
             table[key] = rnd.validate_entry(key, spec)
+        stream = None
         if "seed_stream" in table:
-            rng = rnd.stream_generator(rng, table["seed_stream"])
+            rng = stream = rnd.stream_generator(rng, table["seed_stream"])
         p = self.params
         tr_lo, tr_hi = p.trolley.min_position, p.trolley.max_position
         l_lo, l_hi = p.hoist.min_position, p.hoist.max_position
@@ -386,6 +389,7 @@ class TaskCore:
                 d["payload_mass"] * (1.0 + d["load_cell_bias"]) if "load_cell_bias" in d else None
             ),
             noise_sd=noise_sd,
+            rng=stream,
         )
         ep.distance = self._distance(ep, model.points(x)["payload"])
         return ep
@@ -398,10 +402,9 @@ class TaskCore:
             and d.get("lift_off", 0.0) > 0.5
             and model.op.payload_mass > 0
         ):
-            # lift-off: the structure is still deflected as by the hook alone
-            unloaded = CraneModel(
-                model.params, OperatingPoint(0.0, model.op.hook_mass, model.op.sling_length)
-            )
+            # lift-off: the structure is still deflected as by the hook alone (same DOFs)
+            hook_only = OperatingPoint(0.0, model.op.hook_mass, model.op.sling_length)
+            unloaded = CraneModel(model.params, hook_only, model.kinematics, extra=model.extra)
             x = unloaded.rest_state(x_tr=x_tr, l=l)
         else:
             x = model.rest_state(x_tr=x_tr, l=l)
@@ -477,7 +480,11 @@ class TaskCore:
     def observe(
         self, ep: Episode, pts: np.ndarray, sens: np.ndarray, rng: np.random.Generator
     ) -> np.ndarray:
-        """Observation (float32, clipped to its bounds) from the state and kernel outputs."""
+        """Observation (float32, clipped to its bounds) from the state and kernel outputs.
+
+        The noise comes from ``rng`` (the env's), or from the episode's own generator
+        (``ep.rng``, a range with a ``seed_stream``).
+        """
         x = ep.x
         out = np.empty(len(self.obs_low))
         if self.full_state:
@@ -488,7 +495,7 @@ class TaskCore:
         else:
             _default_obs(x, ep.target, sens, ep.payload_reading, ep.last_action, out)
             if ep.noise_sd is not None:
-                out += ep.noise_sd * rng.standard_normal(out.shape)
+                out += ep.noise_sd * (rng if ep.rng is None else ep.rng).standard_normal(out.shape)
         np.clip(out, self.obs_low, self.obs_high, out=out)
         return out.astype(np.float32)
 

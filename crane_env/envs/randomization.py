@@ -15,9 +15,10 @@ model extensions (:data:`EFFECT_KEYS`), a load-cell bias and the sensor
 noise (:data:`FIELD_KEYS`); any table may carry them. They are drawn after
 every other entry (and after the initial sway's phases), in the order of
 :data:`FIELD_KEYS`, so a table without them draws exactly as before.
-``seed_stream`` (an integer, not a draw) makes the episodes of a range come
-from their own random stream (:func:`stream_generator`): ``field`` and
-``field_train`` episodes of one seed are independent.
+``seed_stream`` (an integer, not a draw) makes the episodes of a range, their
+observation noise included, come from their own random stream
+(:func:`stream_generator`): ``field`` and ``field_train`` episodes of one seed
+are independent.
 """
 
 from __future__ import annotations
@@ -287,7 +288,20 @@ def drawn_extensions(table: Mapping[str, Any]) -> set[str]:
 def stream_generator(rng: np.random.Generator, stream: int) -> np.random.Generator:
     """The generator of one episode of a range with ``seed_stream``: seeded from one draw
     of ``rng`` together with ``stream``, so ranges of different streams draw independent
-    episodes from the same env seed (single and vector envs alike)."""
+    episodes (and observation noise) from the same env seed, single and vector envs alike.
+
+    Parameters
+    ----------
+    rng
+        The env's generator (one integer is drawn from it).
+    stream
+        The range's ``seed_stream``.
+
+    Returns
+    -------
+    numpy.random.Generator
+        The episode's generator.
+    """
     return np.random.default_rng([int(rng.integers(2**63)), int(stream)])
 
 
