@@ -1,7 +1,8 @@
 """Side-by-side evaluation of RL policies and classical baselines.
 
 ``python -m agents.evaluate`` runs every policy on the same seeded set of
-randomised episodes, on the training range and on the held-out range, and
+randomised episodes, on the training range and on the held-out range
+(``--ranges`` also takes the field ranges, ``field`` and ``field_train``), and
 reports per policy: transport time, residual payload sway after arrival
 (amplitude of the payload's horizontal displacement from the point below the
 trolley over 20 s after the episode, drives at rest), peak sway during the
@@ -360,7 +361,8 @@ def evaluate(
     :data:`VECTOR_SLOTS` where the batch kernels have more than one thread
     (:func:`crane_env.model.kernels.max_threads`), else 0. Both routes give the same
     records. Serially in any case: RLlib policies and policies that cannot be
-    copied, and envs with ``effects`` that add degrees of freedom.
+    copied, and envs with ``effects`` that add degrees of freedom (the field ranges'
+    drawn degrees of freedom share one integrator step and take the vector route).
 
     With ``ray_address`` (``"local"``, ``"auto"``, ``"ray://host:10001"``) every
     episode is a Ray task (policies shipped once through the object store;

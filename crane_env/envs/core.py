@@ -357,11 +357,7 @@ class TaskCore:
         # the modal basis covers the whole trolley travel and hoist range: a policy may go anywhere
         grid = self.modal_grid
         energy = ModalEnergy(model=model, n_trolley=grid[0], n_rope=grid[1])
-        damping = self.damping
-        if "zeta_s" in d or "zeta_p" in d:  # drawn per episode: they override the env's
-            damping = {**damping, "structural": d.get("zeta_s", damping["structural"])}
-            if "zeta_p" in d:
-                damping["pendulum"] = d["zeta_p"]
+        damping = {**self.damping, **rnd.drawn_damping(d)}  # drawn ones override the env's
         if any(z > 0.0 for z in damping.values()):  # modal damping, eq. (40)
             from crane_env.sysid.virtual import apply_damping
 

@@ -224,9 +224,14 @@ Declared as data in :mod:`crane_env.envs.randomization`: payload mass
 (within the load chart), hook mass, rope and sling length, trolley start and
 target, slewing target, five structural stiffness factors (+-15 %), initial
 sway. `randomization="held_out"` selects the held-out evaluation range
-(heavier payloads, longer ropes, +-20 % stiffness); a dict overrides single
-entries; `reset(options={{...}})` fixes values for one episode. Drawn values
-are in `info["randomization"]`.
+(heavier payloads, longer ropes, +-20 % stiffness); `"field"` and
+`"field_train"` (its narrower training counterpart, on its own seed stream)
+also draw per episode the model extensions (drive lag, slewing-gear, rope
+and vertical jib elasticity, modal damping), +-25 % stiffness, a load-cell
+bias (the observed payload is the biased reading, the simulation carries
+the true one) and switch the sensor noise on (docs/envs.md); a dict
+overrides single entries; `reset(options={{...}})` fixes values for one
+episode. Drawn values are in `info["randomization"]`.
 
 ## Episode End
 

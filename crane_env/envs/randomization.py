@@ -271,7 +271,18 @@ def validate_entry(key: str, spec: Any) -> Any:
 
 
 def field_bounds(key: str) -> tuple[float, float]:
-    """Allowed range of a field key: the extension parameter's bounds, or its own."""
+    """Allowed range of a field key.
+
+    Parameters
+    ----------
+    key
+        One of :data:`FIELD_KEYS`.
+
+    Returns
+    -------
+    tuple of float
+        ``(low, high)``: the extension parameter's bounds, or the key's own.
+    """
     if key in EFFECT_KEYS:
         from crane_env.model.extensions import get_extension
 
@@ -281,8 +292,37 @@ def field_bounds(key: str) -> tuple[float, float]:
 
 
 def drawn_extensions(table: Mapping[str, Any]) -> set[str]:
-    """Names of the extensions whose parameters ``table`` draws per episode."""
+    """The extensions a randomisation table draws per episode.
+
+    Parameters
+    ----------
+    table
+        A randomisation table.
+
+    Returns
+    -------
+    set of str
+        Names of the extensions (:data:`EFFECT_KEYS`) whose parameters it holds.
+    """
     return {EFFECT_KEYS[k][0] for k in table if k in EFFECT_KEYS}
+
+
+def drawn_damping(drawn: Mapping[str, float]) -> dict[str, float]:
+    """The modal damping ratios an episode drew.
+
+    Parameters
+    ----------
+    drawn
+        The episode's draws (``zeta_s``, ``zeta_p`` where present).
+
+    Returns
+    -------
+    dict
+        The ratios [-] by the mode groups of :func:`crane_env.sysid.virtual.apply_damping`
+        (``structural``, ``pendulum``).
+    """
+    names = {"zeta_s": "structural", "zeta_p": "pendulum"}
+    return {names[k]: float(drawn[k]) for k in names if k in drawn}
 
 
 def stream_generator(rng: np.random.Generator, stream: int) -> np.random.Generator:
