@@ -388,8 +388,10 @@ def main(argv: list[str] | None = None) -> int:
 
     Trains (:func:`train`, or :func:`agents.rllib.train_rllib` with ``--engine
     rllib``), then prints and writes the evaluation table of the run
-    (:func:`agents.evaluate.main`) unless ``--no-final-eval``. Status 2 on a usage
-    or configuration error.
+    (:func:`agents.evaluate.main`: every baseline on the training and held-out
+    ranges, ``evaluation.md``; for the transport task also the run against the LQR
+    on the ``field`` range, ``evaluation_field.md``) unless ``--no-final-eval``.
+    Status 2 on a usage or configuration error.
     """
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
@@ -410,9 +412,17 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         from agents import evaluate
 
-        return evaluate.main(["--run", str(folder), "--env", args.env,
+        status = evaluate.main(["--run", str(folder), "--env", args.env,
+                                "--episodes", str(args.final_eval_episodes),
+                                "--out", str(folder / "evaluation")])  # fmt: skip
+        if status != 0 or "transport" not in args.env.lower():
+            return status
+        # the field range: the agent against the LQR on cranes that depart from their data
+        # sheet (drive lag, compliances, damping, stiffness errors, a load-cell bias)
+        return evaluate.main(["--run", str(folder), "--env", args.env, "--policies", "LQR",
+                              "--ranges", "field", "--compare", "LQR",
                               "--episodes", str(args.final_eval_episodes),
-                              "--out", str(folder / "evaluation")])  # fmt: skip
+                              "--out", str(folder / "evaluation_field")])  # fmt: skip
 
 
 if __name__ == "__main__":

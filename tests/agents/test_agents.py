@@ -285,3 +285,25 @@ def test_pretrained_policy_ships_with_its_record(env_id):
     rec = json.loads((folder / "training.json").read_text())
     assert rec["env"] == f"crane_env/{env_id}"
     assert rec["num_timesteps"] > 0 and rec["wall_time_s"] > 0 and f"--seed {rec['seed']}" in cmd
+
+
+@pytest.mark.parametrize("env", ["crane_env/CraneTransport-v0", "crane_env/CraneSwayDamping-v0"])
+def test_main_job_tables_include_the_field_range_for_transport(monkeypatch, tmp_path, env):
+    """After training, train.py prints the evaluation table and, for the transport task, the
+    run against the LQR on the field range."""
+    from agents import evaluate
+    from agents import train as train_mod
+
+    calls = []
+    monkeypatch.setattr(train_mod, "train", lambda args, argv: tmp_path)
+    monkeypatch.setattr(evaluate, "main", lambda argv: calls.append(argv) or 0)
+    assert train_mod.main(["--env", env, "-f", str(tmp_path)]) == 0
+    assert calls[0][:2] == ["--run", str(tmp_path)] and "--ranges" not in calls[0]
+    if "Transport" in env:
+        assert len(calls) == 2
+        field = calls[1]
+        assert field[field.index("--ranges") + 1] == "field"
+        assert field[field.index("--policies") + 1] == "LQR"
+        assert field[field.index("--out") + 1] == str(tmp_path / "evaluation_field")
+    else:
+        assert len(calls) == 1
