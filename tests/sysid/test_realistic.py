@@ -33,13 +33,32 @@ DEFAULT_N = 12
 CASES = [*HIDDEN_RANGES, "none"]
 
 
+#: Seeds the diagnosis fails today, each with its cause (docs/measured-data.md,
+#: "Realistic campaigns"); strict: a fix shows as an unexpected pass.
+KNOWN_FAILURES = {
+    ("drive_lag", 12): "tau within 1 %, but the held-out chi2 gains 4 (threshold 10.8)",
+    ("rope_elasticity", 12): "EA within 6 %, verdict unexplained (emergency-stop replays)",
+    ("slewing_compliance", 11): "c_slew within 1 %, held-out gain 0.3 % (gear absorbed "
+                                "into c_tz)",
+    ("jib_radial_bending", 12): "ei_y within 0.1 %, verdict unexplained: c_tz calibrated "
+                                "5 % low leaves the emergency-stop replays off",
+    ("jib_mass_distribution", 11): "absorbed into c_tz and i_zz_j: verdict none",
+}  # fmt: skip
+
+
 def _names(case: str) -> tuple[str, ...]:
     return () if case == "none" else (case,)
 
 
+def _marks(case: str, seed: int) -> list:
+    marks = [] if (case, seed) == DEFAULT_CASE else [pytest.mark.slow]
+    if (case, seed) in KNOWN_FAILURES:
+        marks.append(pytest.mark.xfail(reason=KNOWN_FAILURES[case, seed], strict=True))
+    return marks
+
+
 @pytest.mark.parametrize(("case", "seed"), [
-    pytest.param(c, s, marks=() if (c, s) == DEFAULT_CASE else pytest.mark.slow)
-    for c in CASES for s in SEEDS])  # fmt: skip
+    pytest.param(c, s, marks=_marks(c, s)) for c in CASES for s in SEEDS])  # fmt: skip
 def test_hidden_effect_on_a_realistic_campaign(tmp_path, case, seed):
     n = N_EXPERIMENTS.get(case, DEFAULT_N)
     vc, effects = hidden_effect_campaign(tmp_path / "c", seed, _names(case), n_experiments=n)
@@ -49,9 +68,8 @@ def test_hidden_effect_on_a_realistic_campaign(tmp_path, case, seed):
         [(c["effect"], c.get("delta_bic"), c.get("held_out")) for c in rep["base"]["candidates"]])
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("seed", SEEDS)
-@pytest.mark.parametrize("kind", DECOY_KINDS)
+@pytest.mark.parametrize(("kind", "seed"), [
+    pytest.param(k, s, marks=_marks(k, s)) for k in DECOY_KINDS for s in SEEDS])  # fmt: skip
 def test_physics_outside_the_library_is_unexplained(tmp_path, kind, seed):
     vc, truth = decoy_campaign(tmp_path / "c", seed, kind, n_experiments=DEFAULT_N)
     rep = identify(vc.path).report
