@@ -111,7 +111,7 @@ def test_diagnosis_steps_draw_a_progress_bar(monkeypatch, quiet):
     real = prog.progress
     monkeypatch.setattr(prog, "progress", lambda *a, **k: real(*a, **k, enabled=True,
                                                                 stream=out, interval=0.0))
-    dg = types.SimpleNamespace(ray_tasks=None, quiet=quiet)
+    dg = types.SimpleNamespace(ray_tasks=None, quiet=quiet, workers=1)
     assert DiagnosisState.map(dg, lambda d, x: 2 * x, [1, 2, 3], "estimate") == [2, 4, 6]
     assert ("identify: estimate" in out.getvalue()) is not quiet
 
