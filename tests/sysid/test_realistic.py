@@ -22,8 +22,9 @@ from crane_env.sysid.virtual import HIDDEN_RANGES, hidden_effect_campaign
 
 SEEDS = (11, 12)
 #: The one realistic diagnosis of the default suite (about a minute): a damping effect on
-#: a crane 20 % off its data sheet, where a weak base calibration once let a rigid rope
-#: gain by its re-calibrated stiffnesses alone. Every other case and seed is ``slow``.
+#: a crane 20 % off its data sheet, where a base calibration weaker than the extension
+#: fits lets a rigid rope gain by its re-calibrated stiffnesses alone. Every other case
+#: and seed is ``slow``.
 DEFAULT_CASE = ("structural_damping", 11)
 #: Experiments per campaign: half a field campaign, except where the evidence lives in
 #: a mode few records show (the slewing gear's own mode after emergency stops, which
