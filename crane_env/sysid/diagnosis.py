@@ -297,6 +297,8 @@ def _identify(campaign, extensions, min_snr, threads=1, fan_out=None,
     dg.estimate()
     dg.calibrate()
     dg.build_terms()
+    # a static reading no extension changes: checked on the base replays (cached by now)
+    level = level_check(dg, {})
     held = dg.split["held_out"]
     base_terms = dg.terms(held, {})
     c0, n0 = chi2(base_terms)
@@ -309,7 +311,6 @@ def _identify(campaign, extensions, min_snr, threads=1, fan_out=None,
     c1, n1 = chi2(dg.terms(held, effects))
     verdict, limit = selection.verdict(dg, findings, c0, n0, c1, n1)
     out_findings = [selection.finding_entry(dg, f) for f in findings]
-    level = level_check(dg, effects)
     if not all(c["passed"] for c in level.values()):
         verdict = "unexplained"  # a sensor's static reading no model effect explains
         dg.notes.extend(level_notes(level))

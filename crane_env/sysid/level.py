@@ -31,7 +31,8 @@ G = 9.81  # [m/s^2]
 def level_check(dg: DiagnosisState, effects: dict) -> dict[str, dict]:
     """Per IMU the level check over every replayed experiment (module docstring).
 
-    ``effects``: the model the replays are taken from (the final one). Returns
+    ``effects``: the model the replays are taken from (the diagnosis uses the base
+    model's, ``{}``, whose replays it has already made). Returns
     ``{imu: {"n", "chi2", "limit", "passed", "mean_offset" [m/s^2, x and y],
     "tilt_deg" (of the mean offset), "n_beyond_floor"}}``; an IMU without a
     replayed experiment is left out.
