@@ -12,9 +12,14 @@ when it exists; ``--resume`` continues the newest one):
   ``command.txt`` (the command line);
 * ``tb/`` TensorBoard logs; ``checkpoints/`` (written atomically, with the
   ``VecNormalize`` statistics and the step count); ``best_model.zip`` from the
-  ``EvalCallback`` on the held-out range (the same episodes at every evaluation:
-  :func:`same_episodes_eval_callback`); ``final_model.zip`` and
-  ``vecnormalize.pkl``; ``evaluation.json`` / ``evaluation.md`` at the end.
+  ``EvalCallback`` on the validation range (``eval_randomization``: ``held_out``,
+  or ``field_train`` on its own seeds for an agent trained on ``field_train``; the
+  same episodes at every evaluation: :func:`same_episodes_eval_callback`), its
+  history in ``eval/evaluations.npz`` and ``eval/sway.npz``; ``final_model.zip``
+  and ``vecnormalize.pkl``; ``evaluation.json`` / ``evaluation.md`` at the end.
+
+A ``curriculum:`` block anneals the arrival tolerances of the training envs
+(:mod:`agents.curriculum`).
 
 ``--resume`` continues an interrupted run from its last checkpoint.
 ``--set key:value`` overrides single hyperparameters (sweeps use it).
@@ -32,6 +37,7 @@ import sys
 import time
 from pathlib import Path
 
+from agents.curriculum import CurriculumSpec, curriculum_callback
 from agents.runs import (
     ALGOS,
     DEFAULT_ENV,
@@ -160,16 +166,40 @@ def same_episodes_eval_callback(eval_env, eval_seed: int, **kwargs):
     env with ``eval_seed`` before every evaluation makes the evaluations paired:
     same cranes, same initial sway, deterministic policy, so the mean rewards in
     ``eval/evaluations.npz`` differ only by what the policy does.
+
+    Besides the stock history (returns, lengths, ``is_success``), every
+    evaluation's payload sway amplitude at each episode's last step
+    (``info["sway_m"]`` [m]) goes to ``eval/sway.npz`` (``timesteps``, ``sway``,
+    written atomically): the learning curves of :mod:`agents.curves`.
     """
+    import numpy as np
     from stable_baselines3.common.callbacks import EvalCallback
 
     class _Cb(EvalCallback):
-        def _on_step(self) -> bool:
-            if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
-                self.eval_env.seed(eval_seed)
-            return super()._on_step()
+        evaluations_sway: list
 
-    return _Cb(eval_env, **kwargs)
+        def _on_step(self) -> bool:
+            due = self.eval_freq > 0 and self.n_calls % self.eval_freq == 0
+            if due:
+                self.eval_env.seed(eval_seed)
+                self._sway_buffer: list[float] = []
+            out = super()._on_step()
+            if due and self.log_path is not None:
+                self.evaluations_sway.append(self._sway_buffer)
+                buf = io.BytesIO()
+                np.savez(buf, timesteps=np.asarray(self.evaluations_timesteps),
+                         sway=np.asarray(self.evaluations_sway, dtype=float))  # fmt: skip
+                atomic_write_bytes(Path(self.log_path).parent / "sway.npz", buf.getvalue())
+            return out
+
+        def _log_success_callback(self, locals_, globals_) -> None:
+            super()._log_success_callback(locals_, globals_)
+            if locals_["done"]:
+                self._sway_buffer.append(float(locals_["info"]["sway_m"]))
+
+    cb = _Cb(eval_env, **kwargs)
+    cb.evaluations_sway = []
+    return cb
 
 
 class SaveVecNormalizeOnBest:
@@ -275,6 +305,12 @@ def train(args: argparse.Namespace, argv: list[str]) -> Path:
 
     spec = ResidualSpec.from_config(hp.pop("residual", None))
     residual = None if spec is None else spec.to_config()
+    curriculum = CurriculumSpec.from_config(hp.pop("curriculum", None))
+    # validation episodes for the best checkpoint: the held-out range, or for an agent
+    # trained on field_train, field_train's bounds on their own seed stream (the field
+    # range stays for the final evaluation)
+    default_eval = "field_train" if env_kwargs.get("randomization") == "field_train" else "held_out"
+    eval_randomization = str(hp.pop("eval_randomization", default_eval))
     config = {
         "n_timesteps": n_timesteps,
         "n_envs": n_envs,
@@ -283,7 +319,9 @@ def train(args: argparse.Namespace, argv: list[str]) -> Path:
         "eval_freq": eval_freq,
         "eval_episodes": eval_episodes,
         "save_freq": save_freq,
+        "eval_randomization": eval_randomization,
         **({} if residual is None else {"residual": residual}),
+        **({} if curriculum is None else {"curriculum": curriculum.to_config()}),
         **hp,
     }
     record_run(folder, args, argv, config)
@@ -298,7 +336,7 @@ def train(args: argparse.Namespace, argv: list[str]) -> Path:
         args.seed + 10_000,
         env_kwargs,
         normalize,
-        randomization="held_out",
+        randomization=eval_randomization,
         training=False,
         residual=residual,
     )
@@ -342,8 +380,12 @@ def train(args: argparse.Namespace, argv: list[str]) -> Path:
             eval_cb.evaluations_successes = [list(r) for r in h["successes"]]
         if len(h["results"]):
             eval_cb.best_mean_reward = float(np.max(np.mean(h["results"], axis=1)))
+        if (folder / "eval" / "sway.npz").exists():
+            with np.load(folder / "eval" / "sway.npz") as sw:
+                eval_cb.evaluations_sway = [list(r) for r in sw["sway"]]
     callbacks = CallbackList(
         [AtomicCheckpoint(ckpt, max(save_freq // n_envs, 1) * n_envs), eval_cb]
+        + ([] if curriculum is None else [curriculum_callback(curriculum)])
     )
     t0 = time.perf_counter()
     if remaining:

@@ -580,10 +580,15 @@ class LQRPolicy:
         k = self._k - 1  # the control instant of the last act()
         if k >= len(self.plan.states) - 1:  # the plan is over: its target at rest
             return float(energy.sway(x))
-        ref = self.plan.states[k]
         qm, qdm = energy.model.qm_index, energy.model.qdm_index
+        rest = energy.rest(float(x[X_TR]), float(x[ROPE]))
+        ref = self.plan.states[k]
+        if ref.size < x.size:  # a crane with extra DOFs (appended) the design model lacks:
+            ref = np.concatenate([ref, np.zeros(x.size - ref.size)])
+            extra = qm >= self.plan.states.shape[1]  # the plan has them at rest
+            ref[qm[extra]] = rest[extra]
         dev = x.copy()
-        dev[qm] = energy.rest(float(x[X_TR]), float(x[ROPE])) + x[qm] - ref[qm]
+        dev[qm] = rest + x[qm] - ref[qm]
         dev[qdm] = x[qdm] - ref[qdm]
         s = energy.mode_sways(dev)[energy.lowest_pendulum_modes(float(x[X_TR]), float(x[ROPE]))]
         return float(np.sqrt(np.sum(s**2)))

@@ -123,6 +123,24 @@ def test_evaluations_see_the_same_episodes(tmp_path):
     assert res.shape == (3, 2)
     assert res[0, 0] != res[0, 1]  # two different cranes
     np.testing.assert_array_equal(res[1:], np.broadcast_to(res[0], res[1:].shape))
+    # the final sway of the same episodes: the same at every evaluation, one per episode
+    run = tmp_path / "ppo" / "CraneTransport-v0_0"
+    sw = np.load(run / "eval" / "sway.npz")
+    np.testing.assert_array_equal(sw["timesteps"], h["timesteps"])
+    assert sw["sway"].shape == (3, 2) and np.all(sw["sway"] > 0)
+    np.testing.assert_array_equal(sw["sway"][1:], np.broadcast_to(sw["sway"][0], (2, 2)))
+    from agents.curves import main as curves_main
+    from agents.curves import read_curve
+
+    c = read_curve(run)
+    np.testing.assert_array_equal(c.sway, sw["sway"].mean(axis=1))
+    assert np.all(c.success == 0.0)  # 30 steps: no crane arrives
+    out = tmp_path / "curves"
+    assert curves_main(["--group", "PPO", str(run), "--out", str(out)]) == 0
+    assert out.with_suffix(".png").stat().st_size > 0
+    assert "| PPO | CraneTransport-v0_0 |" in out.with_suffix(".md").read_text()
+    (run / "eval" / "sway.npz").unlink()
+    assert curves_main(["--group", "PPO", str(run), "--out", str(out)]) == 2
 
 
 def test_hyperparams_have_default_block():

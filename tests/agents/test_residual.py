@@ -385,6 +385,36 @@ def test_unplanned_sway_known_answers(theta):
         make_baseline("LQR").unplanned_sway(ep.x, ep.energy)
 
 
+def test_unplanned_sway_on_a_crane_with_extra_dofs():
+    """A crane with the rope, slewing-gear and jib DOFs the design model lacks (the
+    field ranges): the plan has them at rest, so at the start (crane at its position of
+    rest plus the initial rope angle theta) the unplanned sway is theta (l + l_dp) as on
+    the nominal crane, and it stays finite and small along the plan on stiff extras."""
+    from crane_env.envs.randomization import STIFFNESS_KEYS
+
+    nominal = {k: 1.0 for k in STIFFNESS_KEYS}
+    theta = 0.01
+    effects = {"slewing_compliance": {"c_slew": 3e9},
+               "rope_elasticity": {"ea_per_fall": 6e6, "n_falls": 2.0}}  # fmt: skip
+    env = gym.make(ENV, randomization={**nominal, "initial_sway": theta}, effects=effects)
+    obs, info = env.reset(seed=2)
+    ep = env.unwrapped.episode
+    assert ep.x.size > 26  # the extended state
+    pol = make_baseline("LQR")
+    pol.reset(context_from_env(env))
+    assert pol.plan.states.shape[1] == 26  # the design model: no extra DOFs
+    a = pol.act(obs, info)
+    L = ep.x[12] + ep.model.op.sling_length
+    assert pol.unplanned_sway(ep.x, ep.energy) == pytest.approx(theta * L, rel=2e-2)
+    values = []
+    for _ in range(len(pol.plan.states) // 2):
+        obs, _, term, trunc, info = env.step(a)
+        a = pol.act(obs, info)
+        values.append(pol.unplanned_sway(ep.x, ep.energy))
+    assert np.all(np.isfinite(values)) and max(values) < 5 * theta * L
+    env.close()
+
+
 def _shaped_run(kind: str, gamma: float | None, n: int, seed: int = 5, steps: int | None = 40):
     spec = ResidualSpec(scale=0.25, shaping={kind: 20.0})
     venv = ResidualVecEnv(

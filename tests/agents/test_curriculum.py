@@ -1,0 +1,85 @@
+"""Arrival-tolerance curriculum (agents.curriculum) and learning curves (agents.curves)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents.curriculum import CurriculumSpec, curriculum_callback, set_tolerances
+
+ENV = "crane_env/CraneTransport-v0"
+
+
+def test_spec_parses_and_interpolates_linearly():
+    spec = CurriculumSpec.from_config(
+        {"position_tolerance": [1.0, 0.3], "sway_tolerance": [0.3, 0.1], "steps": 1000}
+    )
+    assert spec.at(0) == {"position_tolerance": 1.0, "sway_tolerance": 0.3}
+    mid = spec.at(500)
+    assert mid["position_tolerance"] == pytest.approx(0.65)
+    assert mid["sway_tolerance"] == pytest.approx(0.2)
+    assert spec.at(10**6) == {"position_tolerance": 0.3, "sway_tolerance": 0.1}
+    assert CurriculumSpec.from_config(spec.to_config()) == spec
+    assert CurriculumSpec.from_config(None) is None
+
+
+@pytest.mark.parametrize("config, match", [
+    ({"position_tolerance": [1.0, 0.3]}, "steps"),
+    ({"position_tolerance": [1.0, 0.3], "steps": 0}, "steps"),
+    ({"position_tolerance": [1.0], "steps": 10}, r"\[start, end\]"),
+    ({"position_tolerance": [1.0, -0.3], "steps": 10}, "positive"),
+    ({"speed_tolerance": [1.0, 0.3], "steps": 10}, "unknown"),
+    ({"steps": 10}, "at least one"),
+    ([1, 2], "mapping"),
+])  # fmt: skip
+def test_spec_rejects_bad_blocks(config, match):
+    with pytest.raises(ValueError, match=match):
+        CurriculumSpec.from_config(config)
+
+
+def _zero_action_episodes(tolerances: dict | None, n_steps: int) -> np.ndarray:
+    """Done flags of 2 cranes held still (zero acceleration) for n_steps control periods."""
+    from agents.train import make_env
+
+    venv = make_env(ENV, 2, 3, {}, normalize=True)
+    if tolerances is not None:
+        set_tolerances(venv, tolerances)
+    venv.reset()
+    done = np.zeros(2, bool)
+    for _ in range(n_steps):
+        _, _, d, infos = venv.step(np.zeros((2, 3), np.float32))
+        done |= d & np.array([bool(i.get("is_success")) for i in infos])
+    venv.close()
+    return done
+
+
+def test_loose_tolerances_make_a_crane_at_rest_arrive():
+    """A crane held at its start is far from the target: it never arrives at the env's
+    tolerances, and arrives within the hold time once the tolerances exceed the distance
+    (the arrival check reads the tolerances set through the SB3 wrapper stack)."""
+    import gymnasium as gym
+
+    env = gym.make(ENV)
+    hold = env.unwrapped.core.hold_time / env.unwrapped.core.control_period
+    env.close()
+    n = int(np.ceil(hold)) + 2
+    assert not _zero_action_episodes(None, n).any()
+    assert _zero_action_episodes({"position_tolerance": 500.0, "sway_tolerance": 50.0}, n).all()
+
+
+def test_callback_sets_the_schedule_at_each_rollout():
+    from stable_baselines3 import PPO
+
+    from agents.train import make_env
+
+    venv = make_env(ENV, 2, 0, {}, normalize=True)
+    spec = CurriculumSpec.from_config(
+        {"position_tolerance": [2.0, 0.3], "sway_tolerance": [0.5, 0.1], "steps": 512}
+    )
+    model = PPO("MlpPolicy", venv, n_steps=64, batch_size=64, n_epochs=1, seed=0, device="cpu")
+    model.learn(total_timesteps=256, callback=curriculum_callback(spec))
+    core = venv.get_attr("core", indices=[0])[0]
+    last_rollout = 256 - 2 * 64  # the last rollout started at 128 steps
+    assert core.tol_pos == pytest.approx(spec.at(last_rollout)["position_tolerance"])
+    assert core.tol_sway == pytest.approx(spec.at(last_rollout)["sway_tolerance"])
+    venv.close()
