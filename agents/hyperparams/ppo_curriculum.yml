@@ -1,13 +1,13 @@
 # PPO without a base controller, with the arrival-tolerance curriculum of
 # agents/curriculum.py: the training envs start at 2 m and 0.5 m of sway and narrow
-# linearly to the env's 0.3 m and 0.1 m over the first 200k steps (evaluation always at
+# linearly to the env's 0.3 m and 0.1 m over the first 98k steps (evaluation always at
 # the env's tolerances). Otherwise ppo_scratch.yml:
 # `python train.py --hyperparams agents/hyperparams/ppo_curriculum.yml --seed S`
 # (docs/agents.md, learning curves). Rollouts of 8 x 1024 transitions and 5 epochs
 # of minibatches of 512: a quarter of the gradient steps per transition of ppo.yml's
-# default block, so that 300k steps fit a 2-core machine in minutes.
+# default block, so that a run fits a shared 2-core machine in about 15 minutes.
 default:
-  n_timesteps: 300000
+  n_timesteps: 147456     # 18 rollouts
   n_envs: 8
   policy: MlpPolicy
   normalize: true
@@ -30,6 +30,6 @@ crane_env/CraneTransport-v0:
   curriculum:
     position_tolerance: [2.0, 0.3]   # [m]
     sway_tolerance: [0.5, 0.1]       # [m]
-    steps: 200000
+    steps: 98304                     # 12 rollouts
 
 crane_env/CraneSwayDamping-v0: {}

@@ -2,9 +2,9 @@
 # `python train.py --hyperparams agents/hyperparams/ppo_scratch.yml --seed S`
 # (docs/agents.md, learning curves). Rollouts of 8 x 1024 transitions and 5 epochs
 # of minibatches of 512: a quarter of the gradient steps per transition of ppo.yml's
-# default block, so that 300k steps fit a 2-core machine in minutes.
+# default block, so that a run fits a shared 2-core machine in about 15 minutes.
 default:
-  n_timesteps: 300000
+  n_timesteps: 147456     # 18 rollouts
   n_envs: 8
   policy: MlpPolicy
   normalize: true

@@ -15,24 +15,23 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit
 
 from crane_env.envs import randomization as rnd
+from crane_env.envs.observation import default_obs, noise_vector
 from crane_env.modal.energy import ModalEnergy
 from crane_env.model import kernels as _k
-from crane_env.model.coordinates import N_X, Q_NAMES, QA, QA_DOT, ROPE_ANGLES, ROPE_RATES
+from crane_env.model.coordinates import N_X, Q_NAMES, QA, QA_DOT, ROPE_ANGLES
 from crane_env.model.parameters import CraneParameters, OperatingPoint
 from crane_env.model.simulation import CraneModel
 
 TASKS = ("transport", "sway_damping")
 
 # state indices (crane_env.model.coordinates): drive positions and speeds, rope and sling
-# angles, the rope angle rates, the jib's slewing bending coordinates
+# angles, the jib's slewing bending coordinates
 _GAMMA, _X_TR, _L = range(QA.start, QA.stop)
 _GAMMA_DOT, _X_TR_DOT, _L_DOT = range(QA_DOT.start, QA_DOT.stop)
 _PHI_X, _PHI_Y = range(ROPE_ANGLES.start, ROPE_ANGLES.stop)
 _PSI_X, _PSI_Y = Q_NAMES.index("psi_x"), Q_NAMES.index("psi_y")
-_PHI_X_DOT, _PHI_Y_DOT = range(ROPE_RATES.start, ROPE_RATES.stop)
 _Q_V1, _Q_V2 = Q_NAMES.index("q_v1"), Q_NAMES.index("q_v2")
 
 #: Default observation: (name, unit, low, high). See the env docstrings.
@@ -205,9 +204,9 @@ class TaskCore:
             imu_positions if imu_positions is not None else (params.l_j, params.h_tl + params.h_tu),
             float,
         )
-        self._noise_sd = _noise_vector(self.noise or {})
+        self._noise_sd = noise_vector(self.noise or {})
         # the field ranges' sensor_noise entry scales these (the env's noise, else the default)
-        self._field_noise_sd = _noise_vector(self.noise or DEFAULT_NOISE)
+        self._field_noise_sd = noise_vector(self.noise or DEFAULT_NOISE)
         if len(modal_grid) != 2 or min(modal_grid) < 2:
             raise ValueError(f"modal_grid must be two node counts >= 2, got {modal_grid}")
         self.modal_grid = (int(modal_grid[0]), int(modal_grid[1]))
@@ -489,7 +488,7 @@ class TaskCore:
             out[N_X + 3 :] = (ep.op.payload_mass, ep.op.hook_mass, ep.op.sling_length)
             out[_GAMMA] = (x[_GAMMA] - ep.target[0] + math.pi) % (2.0 * math.pi) - math.pi
         else:
-            _default_obs(x, ep.target, sens, ep.payload_reading, ep.last_action, out)
+            default_obs(x, ep.target, sens, ep.payload_reading, ep.last_action, out)
             if ep.noise_sd is not None:
                 out += ep.noise_sd * (rng if ep.rng is None else ep.rng).standard_normal(out.shape)
         np.clip(out, self.obs_low, self.obs_high, out=out)
@@ -605,36 +604,3 @@ class TaskCore:
         if terminated:
             info["termination_reason"] = ep.done_reason
         return float(sum(terms.values())), terminated, info
-
-
-def _noise_vector(noise: dict[str, float]) -> np.ndarray:
-    """Standard deviations of the default observation's noise (OBS_FIELDS order)."""
-    keys = ("encoder", "speed", "encoder", "encoder", "speed", "encoder", "encoder", "speed",
-            "rope_angle", "rope_angle", "rope_rate", "rope_rate")  # fmt: skip
-    return np.array(
-        [noise.get(k, 0.0) for k in keys]
-        + [noise.get("gyro", 0.0)] * 6
-        + [noise.get("load_cell", 0.0), 0.0, 0.0, 0.0]
-    )
-
-
-@njit(cache=True)
-def _default_obs(x, target, sens, payload_mass, last_action, out):
-    """The default observation vector (see OBS_FIELDS), before noise and clipping."""
-    out[0] = (x[_GAMMA] - target[0] + math.pi) % (2.0 * math.pi) - math.pi
-    out[1] = x[_GAMMA_DOT]
-    out[2] = x[_X_TR]
-    out[3] = x[_X_TR] - target[1]
-    out[4] = x[_X_TR_DOT]
-    out[5] = x[_L]
-    out[6] = x[_L] - target[2]
-    out[7] = x[_L_DOT]
-    out[8] = x[_PHI_X]
-    out[9] = x[_PHI_Y]
-    out[10] = x[_PHI_X_DOT]
-    out[11] = x[_PHI_Y_DOT]
-    for i in range(3):
-        out[12 + i] = sens[i]
-        out[15 + i] = sens[6 + i]
-        out[19 + i] = last_action[i]
-    out[18] = payload_mass

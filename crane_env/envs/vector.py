@@ -14,6 +14,13 @@ The field ranges draw the model extensions per episode
 kernel variant with the same integrator step, so a row that resets replaces
 its parameter vector (extra stiffnesses included), damping matrix and drive
 lag time constant in the batch, and the batch stays one compiled call.
+
+After the physics, the rows that integrated without failure get their reward,
+observation and infos from compiled calls over all rows
+(:class:`crane_env.envs.batch_reward.BatchTask`, infos stacked as columns by
+:func:`crane_env.envs.infos.stack_columns`), bit for bit what
+:class:`crane_env.envs.core.TaskCore` gives row by row; reset rows and failed
+rows take the per-row route.
 """
 
 from __future__ import annotations
@@ -26,7 +33,10 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from crane_env.envs.batch_reward import BatchTask
 from crane_env.envs.core import TaskCore
+from crane_env.envs.infos import stack_columns
+from crane_env.envs.infos import stack_infos as _stack_infos  # noqa: F401  (tests use it)
 from crane_env.model import kernels as _k
 from crane_env.model.coordinates import N_X
 from crane_env.model.simulation import BatchModel, n_substeps
@@ -98,6 +108,8 @@ class CraneVectorEnv(VectorEnv):
         # drive lag: per-row lag output [rad/s^2, m/s^2, m/s^2] and time constant [s]
         self._lag = np.zeros((num_envs, 3)) if lagged else None
         self._tau = np.zeros(num_envs) if lagged else None
+        # the rows' reward, observation and infos in compiled calls over all rows
+        self._rows = BatchTask(self.core, num_envs)
 
     # ------------------------------------------------------------------ helpers
     def _new_episode(self, i: int, options: dict | None) -> None:
@@ -114,15 +126,18 @@ class CraneVectorEnv(VectorEnv):
         if self._lag is not None:
             self._lag[i] = ep.lag  # zero: drives at rest
             self._tau[i] = ep.tau  # the env's, or the episode's draw (field ranges)
+        self._rows.set_episode(i, ep)
 
     def _kernel_observe(self) -> None:
         """Points and IMU signals of all rows in one compiled call; sync the episode states."""
         b = self._batch
         _k.observe_batch(b.variant_index, self.X, b.P, self._S, self._pts, self._sens)
-        for i in range(self.num_envs):
-            self.episodes[i].x = self.X[i].copy()
-            if self._lag is not None:
-                self.episodes[i].lag = self._lag[i].copy()
+        # each episode gets its row of a copy (its own state, not the batch's buffer)
+        for ep, x in zip(self.episodes, self.X.copy(), strict=True):
+            ep.x = x
+        if self._lag is not None:
+            for ep, lag in zip(self.episodes, self._lag.copy(), strict=True):
+                ep.lag = lag
 
     def _observe_rows(self, rows) -> None:
         self._kernel_observe()
@@ -191,15 +206,17 @@ class CraneVectorEnv(VectorEnv):
         if self._lag is not None:
             self._lag[failed] = lag_prev[failed]
         self._kernel_observe()
-        row_info: list[dict] = [{} for _ in range(n)]
+        # per-row dicts: the reset rows and the rows TaskCore evaluates one by one (failed
+        # integration, or unbatched weights); the other rows go through the batched route
+        row_info: dict[int, dict] = {}
         for i in resetting:  # one observation (one noise draw) per row and step, as a single env
             ep = self.episodes[i]
             self._obs[i] = self.core.observe(ep, self._pts[i], self._sens[i], self._rngs[i])
-            row_info[i] = self._reset_info(i)
-        reset_set = set(resetting.tolist())
-        for i in range(n):
-            if i in reset_set:
-                continue
+            row_info[int(i)] = self._reset_info(i)
+        batched = (status == _k.OK) if self._rows.enabled else np.zeros(n, dtype=bool)
+        single = status != -1
+        single[batched] = False
+        for i in np.flatnonzero(single).tolist():
             ep = self.episodes[i]
             r, term, info = self.core.evaluate(
                 ep, actions[i], self._pts[i], int(status[i]), n_sat[i], applied[i]
@@ -208,29 +225,43 @@ class CraneVectorEnv(VectorEnv):
             trunc = self.max_episode_steps is not None and ep.steps >= self.max_episode_steps
             rewards[i], terms[i], truncs[i] = r, term, trunc
             row_info[i] = info
+        cols: dict = {}
+        rows = np.flatnonzero(batched)
+        if rows.size:
+            r, term, steps, cols = self._rows.evaluate(
+                self.episodes, rows, actions, self.X, self._pts, n_sat, applied, self._lag
+            )
+            self._rows.observe(
+                self.episodes, rows, self.X, self._pts, self._sens, self._rngs, self._obs
+            )
+            rewards[rows], terms[rows] = r[rows], term[rows]
+            if self.max_episode_steps is not None:
+                truncs[rows] = steps[rows] >= self.max_episode_steps
         self._done = terms | truncs
         obs = self._obs.copy()
         infos: dict = {}
         if not next_step and self._done.any():  # same-step autoreset (Gymnasium's layout)
             done = np.flatnonzero(self._done)
             final_obs = np.full(n, None, dtype=object)
-            final_info = _stack_infos([row_info[i] if self._done[i] else {} for i in range(n)])
+            final_dicts = {i: row_info[i] for i in done.tolist() if i in row_info}
+            final_info = stack_columns(n, cols, batched & self._done, final_dicts)
             for i in done:
                 final_obs[i] = obs[i].copy()
                 self.final_episodes[int(i)] = self.episodes[i]
                 self._new_episode(i, None)
             self._kernel_observe()
-            for i in done:
+            for i in done.tolist():
                 ep = self.episodes[i]
                 self._obs[i] = self.core.observe(ep, self._pts[i], self._sens[i], self._rngs[i])
                 row_info[i] = self._reset_info(i)
+            batched = batched & ~self._done
             infos["final_obs"] = final_obs
             infos["_final_obs"] = self._done.copy()
             infos["final_info"] = final_info
             infos["_final_info"] = self._done.copy()
             obs = self._obs.copy()
             self._done[:] = False
-        infos.update(_stack_infos(row_info))
+        infos.update(stack_columns(n, cols, batched, row_info))
         return obs, rewards, terms, truncs, infos
 
     def render(self):
@@ -305,15 +336,18 @@ def make_sb3_vec_env(
 
         def step_wait(self):
             obs, rew, term, trunc, infos = self.inner.step(self._actions)
+            done = term | trunc
+            rows = _rows(infos, self.num_envs)
+            finals = _rows(infos["final_info"], self.num_envs) if done.any() else None
             out = []
             for i in range(self.num_envs):
-                if term[i] or trunc[i]:
-                    info = _row(infos["final_info"], i)
+                if done[i]:
+                    info = finals[i]
                     info["terminal_observation"] = infos["final_obs"][i]
                     info["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
-                    self.reset_infos[i] = _row(infos, i)
+                    self.reset_infos[i] = rows[i]
                 else:
-                    info = _row(infos, i)
+                    info = rows[i]
                 out.append(info)
             return obs, rew.astype(np.float32), term | trunc, out
 
@@ -347,6 +381,20 @@ def make_sb3_vec_env(
     return _Adapter()
 
 
+def _rows(infos: dict, n: int) -> list[dict]:
+    """``[_row(infos, i) for i in range(n)]`` in one pass over the keys (same dicts, same
+    values: numpy scalars and row views of the stacked arrays)."""
+    out: list[dict] = [{} for _ in range(n)]
+    for k, v in infos.items():
+        if k.startswith("_") or k in ("final_obs", "final_info"):
+            continue
+        mask = infos.get("_" + k)
+        vals = _rows(v, n) if isinstance(v, dict) else list(v)
+        for i in range(n) if mask is None else np.flatnonzero(mask).tolist():
+            out[i][k] = vals[i]
+    return out
+
+
 def _row(infos: dict, i: int) -> dict:
     """Info of sub-env ``i`` from Gymnasium's dict-of-arrays vector info."""
     out = {}
@@ -357,43 +405,4 @@ def _row(infos: dict, i: int) -> dict:
         if mask is not None and not mask[i]:
             continue
         out[k] = _row(v, i) if isinstance(v, dict) else v[i]
-    return out
-
-
-def _stack_infos(rows: list[dict]) -> dict:
-    """Gymnasium's dict-of-arrays vector info (with ``_key`` masks) from per-row dicts.
-
-    Equivalent to calling ``VectorEnv._add_info`` row by row, in one pass.
-    """
-    n = len(rows)
-    keys: dict[str, None] = {}
-    for r in rows:
-        keys.update(dict.fromkeys(r))
-    out: dict = {}
-    for k in keys:
-        mask = np.array([k in r for r in rows])
-        vals = [r.get(k) for r in rows]
-        first = next(v for v in vals if v is not None)
-        if isinstance(first, dict):
-            out[k] = _stack_infos([v if isinstance(v, dict) else {} for v in vals])
-        elif isinstance(first, (bool, np.bool_)):
-            out[k] = np.array([bool(v) if m else False for v, m in zip(vals, mask, strict=True)])
-        elif isinstance(first, (int, float, np.integer, np.floating)) and not isinstance(
-            first, bool
-        ):
-            dtype = np.int64 if isinstance(first, (int, np.integer)) else np.float64
-            out[k] = np.array([v if m else 0 for v, m in zip(vals, mask, strict=True)], dtype=dtype)
-        elif isinstance(first, np.ndarray):
-            arr = np.zeros((n, *first.shape), dtype=first.dtype)
-            for i, (v, m) in enumerate(zip(vals, mask, strict=True)):
-                if m:
-                    arr[i] = v
-            out[k] = arr
-        else:
-            arr = np.full(n, None, dtype=object)
-            for i, (v, m) in enumerate(zip(vals, mask, strict=True)):
-                if m:
-                    arr[i] = v
-            out[k] = arr
-        out["_" + k] = mask
     return out

@@ -426,4 +426,95 @@ class ModalEnergy:
         }
 
 
-__all__ = ["ModalEnergy", "sway_jacobian", "grid_cell", "INTERPOLATION_TOLERANCE"]
+
+@numba.njit(cache=True)
+def _groups_rows_kernel(X, rows, dims, XS, LS, Q0, PP, W2, PEND, SW, modes, out):
+    """:func:`_energies_batch_kernel` of each row ``rows[j]`` on that row's own basis.
+
+    ``dims[k]`` = (trolley nodes, rope nodes, modes, modal coordinates) of row
+    ``k``'s basis, stored at the start of the padded tables; each row runs the
+    single-basis kernel on a one-row view, so its groups are those
+    :meth:`ModalEnergy.groups` computes.
+    """
+    for j in range(rows.size):
+        k = rows[j]
+        nt, nr, nm, nq = dims[k, 0], dims[k, 1], dims[k, 2], dims[k, 3]
+        _energies_batch_kernel(
+            X[k : k + 1], XS[k, :nt], LS[k, :nr], Q0[k, :nt, :nr, :nq],
+            PP[k, :nt, :nr, :nm, :nq], W2[k, :nt, :nr, :nm], PEND[k, :nt, :nr, :nm],
+            SW[k, :nt, :nr, :nm], modes[:1, :nm], out[k : k + 1],
+        )  # fmt: skip
+
+
+class EnergyRows:
+    """The modal-energy bases of N cranes (one :class:`ModalEnergy` each) in stacked arrays.
+
+    Each crane of a vector env has its own basis (its own parameters and
+    operating point); :meth:`groups` evaluates the rows' groups in one
+    compiled call instead of one call per crane, with the same arithmetic as
+    :meth:`ModalEnergy.groups` (bit for bit equal). The tables are padded to
+    the largest basis set so far and grow when a larger one arrives.
+
+    Parameters
+    ----------
+    n
+        Number of rows.
+    """
+
+    def __init__(self, n: int) -> None:
+        self.n = int(n)
+        self.dims = np.zeros((self.n, 4), dtype=np.int64)  # nodes x, nodes l, modes, coords
+        self._cap = (0, 0, 0, 0)
+        self._alloc((0, 0, 0, 0))
+        #: (N, 3) groups of the last :meth:`groups` call: pendulum [J], structural [J],
+        #: payload sway [m] (rows not evaluated keep older values)
+        self.out = np.zeros((self.n, 3))
+
+    def _alloc(self, cap: tuple[int, int, int, int]) -> None:
+        nt, nr, nm, nq = cap
+        n = self.n
+        new = {
+            "XS": np.zeros((n, nt)), "LS": np.zeros((n, nr)), "Q0": np.zeros((n, nt, nr, nq)),
+            "PP": np.zeros((n, nt, nr, nm, nq)), "W2": np.zeros((n, nt, nr, nm)),
+            "PEND": np.zeros((n, nt, nr, nm), dtype=np.bool_), "SW": np.zeros((n, nt, nr, nm)),
+        }  # fmt: skip
+        for name, arr in new.items():  # keep the rows already set
+            old = getattr(self, name, None)
+            if old is not None and old.size:
+                arr[tuple(slice(0, d) for d in old.shape)] = old
+            setattr(self, name, arr)
+        self._modes = np.zeros((1, nm))
+        self._cap = cap
+
+    def set_row(self, i: int, energy: ModalEnergy) -> None:
+        """Row ``i`` takes the basis of ``energy`` (a copy of its tables)."""
+        nt, nr, nm, nq = dims = (len(energy.xs), len(energy.ls), energy.n_modes, energy.Q0.shape[2])
+        cap = tuple(max(a, b) for a, b in zip(self._cap, dims, strict=True))
+        if cap != self._cap:
+            self._alloc(cap)
+        self.dims[i] = dims
+        self.XS[i, :nt] = energy.xs
+        self.LS[i, :nr] = energy.ls
+        self.Q0[i, :nt, :nr, :nq] = energy.Q0
+        self.PP[i, :nt, :nr, :nm, :nq] = energy.PP
+        self.W2[i, :nt, :nr, :nm] = energy.W2
+        self.PEND[i, :nt, :nr, :nm] = energy.PEND
+        self.SW[i, :nt, :nr, :nm] = energy.SW
+
+    def groups(self, X: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """Groups of the states ``X[rows]`` (``X`` (N, n_x)) into :attr:`out` ``[rows]``.
+
+        Returns :attr:`out` (N, 3): pendulum energy [J], structural energy [J] and
+        payload sway amplitude [m] per row (see :meth:`ModalEnergy.groups`).
+        """
+        rows = np.ascontiguousarray(rows, dtype=np.int64)
+        if rows.size and self.dims[rows, 0].min() == 0:
+            raise ValueError("groups() of a row without a basis: call set_row first")
+        _groups_rows_kernel(
+            np.ascontiguousarray(X, dtype=np.float64), rows, self.dims, self.XS, self.LS,
+            self.Q0, self.PP, self.W2, self.PEND, self.SW, self._modes, self.out,
+        )  # fmt: skip
+        return self.out
+
+
+__all__ = ["ModalEnergy", "EnergyRows", "sway_jacobian", "grid_cell", "INTERPOLATION_TOLERANCE"]
