@@ -17,7 +17,17 @@ Main entry points:
 * ``crane-env`` (or ``python -m crane_env``): the command line (:mod:`crane_env.cli`).
 """
 
-from crane_env.model.parameters import CraneParameters, DriveLimits, OperatingPoint
+import os as _os
+
+# numba's parallel kernels (the vector env's batch) and PyTorch both run on OpenMP,
+# whose default active wait keeps idle worker threads spinning after each parallel
+# region; on a machine with few cores they starve the other library's thread (SAC's
+# gradient steps between vector-env steps ran ten times slower, docs/benchmarks.md).
+# Passive waiting unless the user chose a policy; OpenMP reads it when it starts, so
+# this holds where crane_env is imported before torch and before any parallel kernel.
+_os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+from crane_env.model.parameters import CraneParameters, DriveLimits, OperatingPoint  # noqa: E402
 
 __version__ = "0.1.0"
 
