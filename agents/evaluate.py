@@ -474,7 +474,7 @@ examples:
 
 def build_parser() -> argparse.ArgumentParser:
     """Command line of ``python -m agents.evaluate``."""
-    from agents.baselines import BASELINE_NAMES
+    from agents.baselines import BASELINE_NAMES, EXTRA_BASELINE_NAMES
 
     ap = argparse.ArgumentParser(
         prog="python -m agents.evaluate", description=__doc__.splitlines()[0]
@@ -484,7 +484,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--env", default="crane_env/CraneTransport-v0",
                     help="registered env id (default: crane_env/CraneTransport-v0)")
     ap.add_argument("--policies", nargs="*", default=None, metavar="NAME",
-                    help=f"baselines (default: all): {', '.join(BASELINE_NAMES)}")
+                    help=f"baselines (default: all): {', '.join(BASELINE_NAMES)}; only when "
+                    f"named: {', '.join(EXTRA_BASELINE_NAMES)}")
     ap.add_argument("--run", action="append", default=[], metavar="DIR",
                     help="run folder (SB3 or RLlib; repeatable)")
     ap.add_argument("--pretrained", action="store_true", help="include the shipped policy")

@@ -10,14 +10,20 @@
   measurement in transport (``observer_init``); the observer modes weighted in its
   design (``observer_weight``); ``"LQR-linear"``: the linear design's reference, a
   filter started at rest and the observer modes not weighted.
+* :class:`IdentifiedLQRPolicy` (``"LQR-identified"``): the LQR designed on the
+  diagnosis of a commissioning campaign recorded on the episode's true crane
+  (:mod:`agents.baselines.identified`), drive lag compensated. Slow at its first
+  reset per crane (a diagnosis, then cached), so only built when named.
 
 :func:`baseline_policies` returns one of each (the evaluation's default set);
 :func:`make_baseline` builds one by name (``"trapezoid"``, ``"ZV-rigid"``, ...,
-``"EI-modal"``, ``"LQR"``, ``"LQR-linear"``).
+``"EI-modal"``, ``"LQR"``, ``"LQR-linear"``, and ``"LQR-identified"``, which is in
+:data:`EXTRA_BASELINE_NAMES`, not in the default set).
 """
 
 from __future__ import annotations
 
+from agents.baselines.identified import IdentifiedLQRPolicy
 from agents.baselines.lqr import LQRPolicy
 from agents.baselines.shapers import (
     FREQUENCY_SOURCES,
@@ -34,14 +40,18 @@ BASELINE_NAMES = (
     + tuple(f"{s}-{src}" for src in FREQUENCY_SOURCES for s in SHAPERS)
     + ("LQR-linear", "LQR")
 )
+#: baselines built only when named (not in the default set: a diagnosis per crane)
+EXTRA_BASELINE_NAMES = ("LQR-identified",)
 
 
 def make_baseline(name: str):
-    """A fresh baseline policy by name (see :data:`BASELINE_NAMES`)."""
+    """A fresh baseline policy by name (:data:`BASELINE_NAMES`, :data:`EXTRA_BASELINE_NAMES`)."""
     if name == "trapezoid":
         return TrapezoidPolicy()
     if name == "LQR":
         return LQRPolicy()
+    if name == "LQR-identified":
+        return IdentifiedLQRPolicy()
     if name == "LQR-linear":
         return LQRPolicy(
             nonlinear_reference=False, observer_init=False, observer_weight=0.0, name="LQR-linear"
@@ -49,7 +59,8 @@ def make_baseline(name: str):
     shaper, _, source = name.partition("-")
     if shaper in SHAPERS and source in FREQUENCY_SOURCES:
         return ShaperPolicy(shaper, source)
-    raise ValueError(f"unknown baseline {name!r}; known: {list(BASELINE_NAMES)}")
+    known = list(BASELINE_NAMES + EXTRA_BASELINE_NAMES)
+    raise ValueError(f"unknown baseline {name!r}; known: {known}")
 
 
 def baseline_policies() -> list:
@@ -59,6 +70,8 @@ def baseline_policies() -> list:
 
 __all__ = [
     "BASELINE_NAMES",
+    "EXTRA_BASELINE_NAMES",
+    "IdentifiedLQRPolicy",
     "GridShaper",
     "LQRPolicy",
     "ShaperPolicy",

@@ -152,11 +152,15 @@ def simulate_table(
     return out, status
 
 
-def pendulum_state(res: ModalResult, x: np.ndarray) -> np.ndarray:
+def pendulum_state(res: ModalResult, x: np.ndarray, model: CraneModel | None = None
+                   ) -> np.ndarray:  # fmt: skip
     """``[eta_s, eta_r, deta_s, deta_r]`` of the lowest slewing and radial pendulum mode
-    (mass-normalised, relative to the position of rest of ``res``) in state ``x``."""
+    (mass-normalised, relative to the position of rest of ``res``) in state ``x``;
+    ``model``: the crane of ``res`` where it has extra degrees of freedom (its
+    ``qm_index``, ``qdm_index``), None for the base model."""
+    qm, qdm = (QM, QM_DOT) if model is None else (model.qm_index, model.qdm_index)
     P = res.linear.M @ res.shapes[:, _pendulum_modes(res)]
-    return np.concatenate([(x[QM] - res.x0[QM]) @ P, x[QM_DOT] @ P])
+    return np.concatenate([(x[qm] - res.x0[qm]) @ P, x[qdm] @ P])
 
 
 def pendulum_swing(res: ModalResult, model: CraneModel, state: np.ndarray) -> float:
@@ -232,12 +236,13 @@ def _swing_meter(res: ModalResult, model: CraneModel):
     gains computed once."""
     k = _pendulum_modes(res)
     P = res.linear.M @ res.shapes[:, k]
-    q0 = res.x0[QM]
+    qm, qdm = model.qm_index, model.qdm_index  # the base layout, extra DOFs appended
+    q0 = res.x0[qm]
     gain = np.abs(res.shapes[ROPE_ANGLES, k]).max(axis=0) * (res.x0[QA][2] + model.op.sling_length)
     w = res.omega[k]
 
     def measure(x: np.ndarray) -> tuple[np.ndarray, float]:
-        e = np.concatenate([(x[QM] - q0) @ P, x[QM_DOT] @ P])
+        e = np.concatenate([(x[qm] - q0) @ P, x[qdm] @ P])
         return e, float(np.sqrt(np.sum((gain * np.hypot(e[0:2], e[2:4] / w)) ** 2)))
 
     return measure
