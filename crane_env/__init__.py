@@ -19,13 +19,17 @@ Main entry points:
 
 import os as _os
 
-# numba's parallel kernels (the vector env's batch) and PyTorch both run on OpenMP,
-# whose default active wait keeps idle worker threads spinning after each parallel
-# region; on a machine with few cores they starve the other library's thread (SAC's
-# gradient steps between vector-env steps ran ten times slower, docs/benchmarks.md).
-# Passive waiting unless the user chose a policy; OpenMP reads it when it starts, so
-# this holds where crane_env is imported before torch and before any parallel kernel.
-_os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+# numba's parallel kernels (the vector env's batch) and PyTorch both run on OpenMP
+# (GNU libgomp here). Its default wait keeps idle worker threads spinning after every
+# parallel region; on a loaded machine with few cores they starve the other library's
+# thread (SAC's gradient steps between vector-env steps ran ten times slower). Unless
+# the user chose a policy: passive waiting after a short spin (GOMP_SPINCOUNT, about
+# 0.1 ms), which keeps the back-to-back parallel regions of one batch step warm
+# (docs/benchmarks.md). OpenMP reads both when it starts: this holds where crane_env
+# is imported before torch and before any parallel kernel runs.
+if "OMP_WAIT_POLICY" not in _os.environ and "GOMP_SPINCOUNT" not in _os.environ:
+    _os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
+    _os.environ["GOMP_SPINCOUNT"] = "100000"
 
 from crane_env.model.parameters import CraneParameters, DriveLimits, OperatingPoint  # noqa: E402
 

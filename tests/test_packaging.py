@@ -157,15 +157,19 @@ def test_runs_without_sympy():
     assert out.stdout.strip().splitlines()[-1] == "ok"
 
 
-@pytest.mark.parametrize("given, expected", [(None, "PASSIVE"), ("ACTIVE", "ACTIVE")])
+@pytest.mark.parametrize("given, expected", [
+    ({}, "PASSIVE 100000"),
+    ({"OMP_WAIT_POLICY": "ACTIVE"}, "ACTIVE -"),
+    ({"GOMP_SPINCOUNT": "5"}, "- 5"),
+])  # fmt: skip
 def test_openmp_waits_passively_unless_the_user_chose(given, expected):
-    """``import crane_env`` sets OMP_WAIT_POLICY=PASSIVE for the process (numba's and
-    torch's OpenMP threads must not spin against each other) and keeps a user's choice."""
-    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
-    if given is not None:
-        env["OMP_WAIT_POLICY"] = given
-    out = subprocess.run(
-        [sys.executable, "-c", "import os, crane_env; print(os.environ['OMP_WAIT_POLICY'])"],
-        env=env, capture_output=True, text=True, check=True, timeout=120,
-    )  # fmt: skip
+    """``import crane_env`` sets a passive OpenMP wait after a short spin for the process
+    (numba's and torch's OpenMP threads must not spin against each other) and keeps a
+    user's own choice of either setting."""
+    env = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT")}
+    env.update(given)
+    code = ("import os, crane_env; e = os.environ; "
+            "print(e.get('OMP_WAIT_POLICY', '-'), e.get('GOMP_SPINCOUNT', '-'))")  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True, timeout=120)  # fmt: skip
     assert out.stdout.strip() == expected
