@@ -1,0 +1,21 @@
+address: null
+algo: ppo
+device: cpu
+engine: sb3
+env: crane_env/CraneTransport-v0
+env_kwargs:
+- randomization:field_train
+eval_episodes: null
+eval_freq: null
+final_eval_episodes: 10
+hyperparams: None
+log_folder: /tmp/w/runs/dr
+n_envs: null
+n_timesteps: 400000
+no_final_eval: true
+no_progress: true
+num_env_runners: null
+resume: false
+save_freq: null
+seed: 0
+set: null
