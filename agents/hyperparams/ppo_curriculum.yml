@@ -1,13 +1,13 @@
-# PPO without a base controller, with the arrival-tolerance curriculum of
-# agents/curriculum.py: the training envs start at 2 m and 0.5 m of sway and narrow
-# linearly to the env's 0.3 m and 0.1 m over the first 98k steps (evaluation always at
-# the env's tolerances). Otherwise ppo_scratch.yml:
+# PPO without a base controller, with the gated arrival curriculum of
+# agents/curriculum.py: the training envs start with moves of a tenth of the drawn
+# ones, 2 m and 0.5 m of tolerance and the drive-rest thresholds 30 times the env's,
+# and move linearly to the task as specified over 295k steps counted only while at
+# least 30 % of the recent training episodes arrive (the evaluation always on the task
+# as specified). Otherwise ppo_scratch.yml's settings, for 983k steps (120 rollouts):
 # `python train.py --hyperparams agents/hyperparams/ppo_curriculum.yml --seed S`
-# (docs/agents.md, learning curves). Rollouts of 8 x 1024 transitions and 5 epochs
-# of minibatches of 512: a quarter of the gradient steps per transition of ppo.yml's
-# default block, so that a run fits a shared 2-core machine in about 15 minutes.
+# (docs/agents.md, learning curves).
 default:
-  n_timesteps: 147456     # 18 rollouts
+  n_timesteps: 983040     # 120 rollouts
   n_envs: 8
   policy: MlpPolicy
   normalize: true
@@ -30,6 +30,9 @@ crane_env/CraneTransport-v0:
   curriculum:
     position_tolerance: [2.0, 0.3]   # [m]
     sway_tolerance: [0.5, 0.1]       # [m]
-    steps: 98304                     # 12 rollouts
+    rest_speed_scale: [30.0, 1.0]    # [-] times 1e-3 rad/s and 1e-2 m/s
+    move_scale: [0.1, 1.0]           # [-] share of the drawn move
+    steps: 294912                    # 36 rollouts while the gate is open
+    gate: 0.3                        # share of the last 100 training episodes arriving
 
 crane_env/CraneSwayDamping-v0: {}

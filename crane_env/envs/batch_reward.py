@@ -62,12 +62,12 @@ def _rewards_kernel(rows, X, pts, target_point, target, actions, groups, w, prm,
 
     ``w``: the weights in :data:`TERM_NAMES` order (without failure); ``prm``: control
     period [s], the three speed limits, position [m] and sway [m] tolerance, hold
-    time [s]; ``two`` = 2.0 at run time, so that the squares go through ``pow``
-    as Python's ``**`` does. ``last``, ``distance``, ``hold`` and ``steps`` are
-    updated in place.
+    time [s], the drive-rest thresholds' scale; ``two`` = 2.0 at run time, so that
+    the squares go through ``pow`` as Python's ``**`` does. ``last``, ``distance``,
+    ``hold`` and ``steps`` are updated in place.
     """
     dt, v0, v1, v2 = prm[0], prm[1], prm[2], prm[3]
-    tol_pos, tol_sway, hold_time = prm[4], prm[5], prm[6]
+    tol_pos, tol_sway, hold_time, rest = prm[4], prm[5], prm[6], prm[7]
     for j in range(rows.size):
         k = rows[j]
         e_struct, sway = groups[k, 1], groups[k, 2]
@@ -105,8 +105,8 @@ def _rewards_kernel(rows, X, pts, target_point, target, actions, groups, w, prm,
             horiz < tol_pos
             and abs(x[_L] - target[k, 2]) < tol_pos
             and sway < tol_sway
-            and abs(x[_GAMMA_DOT]) < 1e-3
-            and abs(x[_X_TR_DOT]) < 1e-2
+            and abs(x[_GAMMA_DOT]) < 1e-3 * rest
+            and abs(x[_X_TR_DOT]) < 1e-2 * rest
         )
         hold[k] = hold[k] + dt if arrived else 0.0
         steps[k] += 1
@@ -147,7 +147,8 @@ class BatchTask:
         self.enabled = all(isinstance(v, float) for v in weights)
         self.weights = np.array([float(v) for v in weights])
         self.params = np.array(
-            [core.control_period, *core.v_max, core.tol_pos, core.tol_sway, core.hold_time],
+            [core.control_period, *core.v_max, core.tol_pos, core.tol_sway, core.hold_time,
+             core.rest_speed_scale],
             dtype=np.float64,
         )
         self.energy = EnergyRows(self.n)
@@ -193,7 +194,7 @@ class BatchTask:
         """
         n = self.n
         core = self.core  # the arrival tolerances as they are now (a curriculum sets them)
-        self.params[4:7] = (core.tol_pos, core.tol_sway, core.hold_time)
+        self.params[4:8] = (core.tol_pos, core.tol_sway, core.hold_time, core.rest_speed_scale)
         eps = [episodes[i] for i in rows.tolist()]
         last = np.zeros((n, 3))
         distance = np.zeros(n)

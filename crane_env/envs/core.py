@@ -250,6 +250,12 @@ class TaskCore:
         self.tol_pos = float(position_tolerance)
         self.tol_sway = float(sway_tolerance)
         self.hold_time = float(hold_time)
+        #: Scale of the arrival's drive-rest thresholds (slewing 1e-3 rad/s, trolley
+        #: 1e-2 m/s), and the share of the drawn move (start to target) a transport
+        #: episode asks for: 1 for the task as specified; a training curriculum
+        #: (agents.curriculum) changes them between episodes
+        self.rest_speed_scale = 1.0
+        self.move_scale = 1.0
         self.v_max = (params.slewing.max_speed, params.trolley.max_speed, params.hoist.max_speed)
         self.a_max = np.array(
             [
@@ -351,6 +357,9 @@ class TaskCore:
             target = np.array(
                 [d["slewing_target"], x_target, float(np.clip(d["rope_target"], l_lo, l_hi))]
             )
+            if self.move_scale != 1.0:  # a shorter move toward the same target
+                start = np.array([0.0, x_start, l0])
+                target = start + self.move_scale * (target - start)
         else:
             target = np.array([0.0, x_start, l0])
         # the modal basis covers the whole trolley travel and hoist range: a policy may go anywhere
@@ -578,8 +587,8 @@ class TaskCore:
             horiz < self.tol_pos
             and abs(x[_L] - ep.target[2]) < self.tol_pos
             and sway < self.tol_sway
-            and abs(x[_GAMMA_DOT]) < 1e-3
-            and abs(x[_X_TR_DOT]) < 1e-2
+            and abs(x[_GAMMA_DOT]) < 1e-3 * self.rest_speed_scale
+            and abs(x[_X_TR_DOT]) < 1e-2 * self.rest_speed_scale
         )
         ep.hold = ep.hold + dt if arrived else 0.0
         terminated = False

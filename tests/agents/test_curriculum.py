@@ -29,6 +29,7 @@ def test_spec_parses_and_interpolates_linearly():
     ({"position_tolerance": [1.0], "steps": 10}, r"\[start, end\]"),
     ({"position_tolerance": [1.0, -0.3], "steps": 10}, "positive"),
     ({"speed_tolerance": [1.0, 0.3], "steps": 10}, "unknown"),
+    ({"move_scale": [0.1, 1.5], "steps": 10}, r"\(0, 1\]"),
     ({"steps": 10}, "at least one"),
     ([1, 2], "mapping"),
 ])  # fmt: skip
@@ -83,3 +84,71 @@ def test_callback_sets_the_schedule_at_each_rollout():
     assert core.tol_pos == pytest.approx(spec.at(last_rollout)["position_tolerance"])
     assert core.tol_sway == pytest.approx(spec.at(last_rollout)["sway_tolerance"])
     venv.close()
+
+
+def _moving_trolley_arrives(rest_speed_scale: float, n_steps: int) -> np.ndarray:
+    """Arrivals of 2 cranes whose trolley keeps accelerating slowly, at tolerances larger
+    than any distance: only the drive-rest thresholds can keep them from arriving."""
+    from agents.train import make_env
+
+    venv = make_env(ENV, 2, 3, {}, normalize=True)
+    set_tolerances(venv, {"position_tolerance": 500.0, "sway_tolerance": 50.0,
+                          "rest_speed_scale": rest_speed_scale})  # fmt: skip
+    venv.reset()
+    done = np.zeros(2, bool)
+    push = np.tile(np.array([0.0, 0.05, 0.0], np.float32), (2, 1))
+    for _ in range(n_steps):
+        _, _, d, infos = venv.step(push)
+        done |= d & np.array([bool(i.get("is_success")) for i in infos])
+    venv.close()
+    return done
+
+
+def test_rest_speed_scale_loosens_the_drive_rest_condition():
+    """A trolley speeding up past 1e-2 m/s never counts as at rest; with the thresholds
+    scaled by 1000 (10 m/s) it does, and the crane arrives after the hold time."""
+    n = 60  # 6 s: the hold time (3 s) twice
+    assert not _moving_trolley_arrives(1.0, n).any()
+    assert _moving_trolley_arrives(1000.0, n).all()
+
+
+def test_move_scale_shortens_the_move_toward_the_same_target():
+    """Same seed, same draws: the target of a move at scale 0.25 lies a quarter of the way
+    from the start to the target at scale 1, in every drive coordinate."""
+    from agents.train import make_env
+    from crane_env.model.coordinates import QA
+
+    starts, targets = [], []
+    for scale in (1.0, 0.25):
+        venv = make_env(ENV, 3, 11, {}, normalize=False)
+        set_tolerances(venv, {"move_scale": scale})
+        venv.reset()
+        eps = venv.get_attr("episodes", indices=[0])[0]
+        starts.append(np.array([ep.x[QA] for ep in eps]))
+        targets.append(np.array([ep.target for ep in eps]))
+        venv.close()
+    np.testing.assert_array_equal(starts[0], starts[1])
+    np.testing.assert_allclose(targets[1] - starts[1], 0.25 * (targets[0] - starts[0]),
+                               rtol=1e-12, atol=1e-12)  # fmt: skip
+    assert np.all(np.abs(targets[0] - starts[0])[:, 1] > 0.1)  # real trolley moves
+
+
+def test_gated_curriculum_holds_until_enough_arrive():
+    """With a gate no untrained agent reaches (every crane must arrive), the stage stays at
+    the start however many steps pass; without it the same schedule moves with the clock."""
+    from stable_baselines3 import PPO
+
+    from agents.train import make_env
+
+    cfg = {"position_tolerance": [2.0, 0.3], "steps": 256}
+    for gate, expected in ((1.0, 2.0), (None, 0.3)):
+        venv = make_env(ENV, 2, 0, {}, normalize=True)
+        spec = CurriculumSpec.from_config({**cfg, **({} if gate is None else {"gate": gate})})
+        assert CurriculumSpec.from_config(spec.to_config()) == spec
+        model = PPO("MlpPolicy", venv, n_steps=64, batch_size=64, n_epochs=1, seed=0,
+                    device="cpu")  # fmt: skip
+        model.learn(total_timesteps=512, callback=curriculum_callback(spec))
+        assert venv.get_attr("core", indices=[0])[0].tol_pos == pytest.approx(expected)
+        venv.close()
+    with pytest.raises(ValueError, match="gate"):
+        CurriculumSpec.from_config({**cfg, "gate": 1.5})
