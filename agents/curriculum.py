@@ -116,12 +116,12 @@ def set_tolerances(venv, tolerances: Mapping[str, float]) -> None:
 
     ``venv`` is the stack :func:`agents.train.make_env` builds (VecNormalize,
     VecMonitor, residual wrapper, the adapter of
-    :func:`crane_env.envs.vector.make_sb3_vec_env`); every crane of the batch
-    shares one task core, whose attributes the arrival check and the next resets read.
+    :func:`crane_env.envs.vector.make_sb3_vec_env`, or the worker processes of
+    :class:`agents.sharded.ShardedVecEnv`); the values reach every crane's task
+    core through ``env_method("configure_task")``, and the arrival check and the
+    next resets read them.
     """
-    core = venv.get_attr("core", indices=[0])[0]
-    for key, value in tolerances.items():
-        setattr(core, SCHEDULED[key], float(value))
+    venv.env_method("configure_task", **{SCHEDULED[k]: float(v) for k, v in tolerances.items()})
 
 
 def curriculum_callback(spec: CurriculumSpec):

@@ -52,6 +52,7 @@ from agents.runs import (
     record_run,
     run_folder,
 )
+from agents.sharded import usable_cores
 from crane_env.util.atomic import atomic_write_bytes, atomic_write_text
 
 __all__ = ["build_parser", "main", "make_env", "save_checkpoint", "last_checkpoint", "train"]
@@ -67,13 +68,19 @@ def make_env(
     training: bool = True,
     residual: dict | None = None,
     gamma: float = 0.99,
+    workers: int = 1,
+    warm_up: bool = False,
 ):
     """SB3 VecEnv (N cranes in one compiled call), optionally wrapped in VecNormalize.
 
     ``residual``: the run's ``residual:`` block ({base, scale}); the agent then
     learns a correction of that controller (:mod:`agents.residual`), with its
     reward shaping (``shaping``) in training only. ``gamma``: the agent's
-    discount (reward normalisation, potential shaping).
+    discount (reward normalisation, potential shaping). ``workers`` > 1: the
+    cranes (and their residual wrappers) in that many worker processes
+    (:class:`agents.sharded.ShardedVecEnv`, capped at ``n_envs``; the same
+    results as one process, bit for bit); ``warm_up``: the workers load their
+    compiled kernels before returning.
     """
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
@@ -85,10 +92,17 @@ def make_env(
         kwargs["randomization"] = randomization
     else:
         kwargs.setdefault("randomization", randomization)
-    venv = make_sb3_vec_env(env_id, n_envs=n_envs, seed=seed, **kwargs)
-    spec = ResidualSpec.from_config(residual)
-    if spec is not None:
-        venv = ResidualVecEnv(venv, spec, gamma=gamma if training else None)
+    workers = min(int(workers), n_envs)
+    if workers > 1:
+        from agents.sharded import ShardedVecEnv
+
+        venv = ShardedVecEnv(env_id, n_envs, seed, kwargs, workers=workers, residual=residual,
+                             gamma=gamma if training else None, warm_up=warm_up)  # fmt: skip
+    else:
+        venv = make_sb3_vec_env(env_id, n_envs=n_envs, seed=seed, **kwargs)
+        spec = ResidualSpec.from_config(residual)
+        if spec is not None:
+            venv = ResidualVecEnv(venv, spec, gamma=gamma if training else None)
     venv = VecMonitor(venv)
     if normalize:
         venv = VecNormalize(
@@ -243,6 +257,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--seed", type=int, default=0, help="seed of the run (default: 0)")
     ap.add_argument("--n-envs", type=int, default=None,
                     help="parallel cranes (SB3: one compiled call; rllib: envs per env runner)")
+    ap.add_argument("--workers", type=int, default=1,
+                    help="SB3: worker processes stepping the cranes (default 1: in this "
+                    "process; 0: one per usable core; at most --n-envs; same results)")
     ap.add_argument("-f", "--log-folder", default="logs", help="root of the run folders (logs)")
     ap.add_argument("--env-kwargs", nargs="*", default=None, metavar="KEY:VALUE",
                     help="env kwargs, values as YAML (e.g. control_period:0.2)")
@@ -327,9 +344,12 @@ def train(args: argparse.Namespace, argv: list[str]) -> Path:
     record_run(folder, args, argv, config)
 
     gamma = float(hp.get("gamma", 0.99))
-    venv = make_env(
-        args.env, n_envs, args.seed, env_kwargs, normalize, residual=residual, gamma=gamma
-    )
+    workers = int(getattr(args, "workers", 1))
+    if workers < 0:
+        raise ValueError(f"--workers must be 0 (one per usable core) or positive, got {workers}")
+    workers = workers or usable_cores()
+    venv = make_env(args.env, n_envs, args.seed, env_kwargs, normalize, residual=residual,
+                    gamma=gamma, workers=workers)  # fmt: skip
     eval_env = make_env(
         args.env,
         min(n_envs, 4),
@@ -339,6 +359,7 @@ def train(args: argparse.Namespace, argv: list[str]) -> Path:
         randomization=eval_randomization,
         training=False,
         residual=residual,
+        workers=workers,
     )
     cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[args.algo]
     done = 0

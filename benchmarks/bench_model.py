@@ -25,10 +25,11 @@ the figures go into the README (Benchmarks).
 * ``vector_speedup``: env steps per second of the vector env (N = 64, all
   cores) over the single env's, measured side by side in this run
   (:func:`benchmarks.bench_vector.bench_vector`, all its figures under ``vector_env``).
-* ``residual_train_steps_per_s``, ``..._serial`` and ``..._fd_serial``:
-  residual PPO of the shipped transport settings end to end, the batch on all
-  cores, on one thread, and on one thread with the LQR's plan by finite
-  differences (:func:`benchmarks.bench_vector.bench_residual_train`,
+* ``residual_train_steps_per_s``, ``..._threads``, ``..._serial`` and
+  ``..._fd_serial``: residual PPO of the shipped transport settings end to end,
+  the cranes in one worker process per core (``train.py``'s default), in one
+  process with the batch on all cores, on one thread, and on one thread with the
+  LQR's plan by finite differences (:func:`benchmarks.bench_vector.bench_residual_train`,
   details under ``residual_train``; ``train_steps=0``: not run, None).
 * ``lqr_reset_ms`` (and ``lqr_reset_ms_fd``): the LQR's reset,
   ``benchmarks.bench_lqr.lqr_reset_ms`` (None with ``lqr_reset_note`` where that
@@ -225,10 +226,11 @@ def run_agents(
     out: dict = {"vector_speedup": vec["vector_speedup"], "vector_env": vec}
     steps = (128 if quick else 2048) if train_steps is None else int(train_steps)
     if steps > 0:
-        out.update(bench_residual_train(steps, n_envs=2 if quick else None))
+        out.update(bench_residual_train(steps, n_envs=2 if quick else None,
+                                        rounds=1 if quick else 2))  # fmt: skip
     else:
-        out.update(residual_train_steps_per_s=None, residual_train_steps_per_s_serial=None,
-                   residual_train_steps_per_s_fd_serial=None)  # fmt: skip
+        out.update({f"residual_train_steps_per_s{k}": None
+                    for k in ("", "_threads", "_serial", "_fd_serial")})  # fmt: skip
     lqr_reset_ms = getattr(bench_lqr, "lqr_reset_ms", None)
     if lqr_reset_ms is None:
         out.update(lqr_reset_ms=None, lqr_reset_ms_fd=None,

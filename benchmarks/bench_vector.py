@@ -19,9 +19,11 @@ Run: ``python benchmarks/bench_vector.py [--quick] [--train]`` from a source che
 * ``amdahl``: the decomposition below, with the measured parts.
 
 :func:`bench_residual_train` (``--train``, and ``crane-env bench --json``) times
-the residual PPO of the shipped transport settings end to end, on all cores, on
-one thread, and on one thread with the LQR's plan by finite differences
-(``residual_train_steps_per_s``, ``..._serial`` and ``..._fd_serial``).
+the residual PPO of the shipped transport settings end to end: with the cranes
+in one worker process per core (``train.py``'s default), in one process with
+the batch on all cores, on one thread, and on one thread with the LQR's plan by
+finite differences (``residual_train_steps_per_s``, ``..._threads``,
+``..._serial`` and ``..._fd_serial``).
 
 All figures come from one process and one run; the measurements of the single
 env, the vector env at each thread count and the physics are interleaved in
@@ -245,27 +247,37 @@ def bench_vector(
 QUICK = {"n_steps": 20, "n_single": 200, "rounds": 1}
 
 
-def bench_residual_train(steps: int = 2048, n_envs: int | None = None, seed: int = 0) -> dict:
-    """Residual PPO on the LQR, end to end, with the batch on all cores and on one thread.
+def bench_residual_train(
+    steps: int = 2048, n_envs: int | None = None, seed: int = 0, rounds: int = 2
+) -> dict:
+    """Residual PPO on the LQR, end to end, on four routes side by side.
 
     The shipped transport settings (``agents/hyperparams/ppo.yml``: residual block,
     env kwargs, network, ``n_envs``, learning rate, epochs, minibatch, KL stop), as
     :func:`agents.train.train` builds them (the vector env in the residual wrapper and
     ``VecNormalize``, one torch thread, one BLAS thread), with ``n_steps`` shortened so
     that the run is one rollout of ``steps`` transitions and one update. Timed:
-    ``model.learn`` (the first reset with its LQR designs, the rollout, the update),
-    first with the batch kernels on all cores (:func:`kernels.max_threads`), then
-    inside :func:`kernels.use_threads` ``(1)``; same seed, so the same episodes and
-    updates (the kernels give the same bits on any thread count). Third, the route
-    without the cheap plan: one thread and the LQR's reference planned by finite
-    differences on the nonlinear model (``plan_method="fd"``; same seed, the
-    references differ within the plan's tolerance). ``n_envs`` overrides the
+    ``model.learn`` (the first reset with its LQR designs, the rollout, the update) on
+
+    * ``workers``: ``train.py``'s default, the cranes in one worker process per usable
+      core (:class:`agents.sharded.ShardedVecEnv`; their start-up and kernel loading
+      before the timing, as the in-process routes' warm-up);
+    * ``threads``: one process, the batch kernels on all cores (:func:`kernels.max_threads`);
+    * ``serial``: one process inside :func:`kernels.use_threads` ``(1)``;
+    * ``fd_serial``: the route without the cheap plan, one thread and the LQR's
+      reference planned by finite differences on the nonlinear model
+      (``plan_method="fd"``; the references differ within the plan's tolerance).
+
+    Same seed throughout, so the first three give the same episodes and updates bit
+    for bit. The routes run in turn ``rounds`` times and each keeps its fastest run,
+    so that no route carries the machine's warm-up. ``n_envs`` overrides the
     settings' (quick runs).
     """
     import torch
     from stable_baselines3 import PPO
 
     from agents.runs import command_threads, load_hyperparams
+    from agents.sharded import usable_cores
     from agents.train import make_env
 
     hp = load_hyperparams("ppo", ENV_ID)
@@ -278,7 +290,10 @@ def bench_residual_train(steps: int = 2048, n_envs: int | None = None, seed: int
     hp["n_steps"] = max(steps // n_envs, 1)
     hp["batch_size"] = min(int(hp["batch_size"]), hp["n_steps"] * n_envs)
     gamma = float(hp.get("gamma", 0.99))
-    threads = {"all": kernels.max_threads(), "serial": 1, "fd_serial": 1}
+    workers = min(usable_cores(), n_envs)
+    # route -> (worker processes, kernel threads in this process)
+    routes = {"workers": (workers, 1), "threads": (1, kernels.max_threads()),
+              "serial": (1, 1), "fd_serial": (1, 1)}  # fmt: skip
     wall: dict[str, float] = {}
     with command_threads():
         torch.set_num_threads(1)
@@ -286,19 +301,22 @@ def bench_residual_train(steps: int = 2048, n_envs: int | None = None, seed: int
         warm.reset()  # loads the kernels and torch before the timed runs
         warm.step(np.zeros((1, 3), np.float32))
         warm.close()
-        for name, t in threads.items():
-            venv = make_env(ENV_ID, n_envs, seed, env_kwargs, normalize, residual=residual,
-                            gamma=gamma)  # fmt: skip
-            if name == "fd_serial":  # the route before the cheap plan: finite differences
-                for c in _residual_controllers(venv):
-                    c.base.plan_method = "fd"
-            model = PPO(policy, venv, seed=seed, device="cpu", verbose=0, **hp)
-            with kernels.use_threads(t):
-                wall[name] = _timed(lambda model=model: model.learn(total_timesteps=steps))
-            done = int(model.num_timesteps)
-            venv.close()
+        for _ in range(max(int(rounds), 1)):
+            for name, (procs, t) in routes.items():
+                venv = make_env(ENV_ID, n_envs, seed, env_kwargs, normalize, residual=residual,
+                                gamma=gamma, workers=procs, warm_up=True)  # fmt: skip
+                if name == "fd_serial":  # the route before the cheap plan: finite differences
+                    for c in _residual_controllers(venv):
+                        c.base.plan_method = "fd"
+                model = PPO(policy, venv, seed=seed, device="cpu", verbose=0, **hp)
+                with kernels.use_threads(t):
+                    w = _timed(lambda model=model: model.learn(total_timesteps=steps))
+                wall[name] = min(w, wall.get(name, np.inf))
+                done = int(model.num_timesteps)
+                venv.close()
     return {
-        "residual_train_steps_per_s": done / wall["all"],
+        "residual_train_steps_per_s": done / wall["workers"],
+        "residual_train_steps_per_s_threads": done / wall["threads"],
         "residual_train_steps_per_s_serial": done / wall["serial"],
         "residual_train_steps_per_s_fd_serial": done / wall["fd_serial"],
         "residual_train": {
@@ -309,10 +327,12 @@ def bench_residual_train(steps: int = 2048, n_envs: int | None = None, seed: int
             "n_steps": hp["n_steps"],
             "batch_size": hp["batch_size"],
             "n_epochs": hp.get("n_epochs"),
-            "threads": threads,
+            "workers": workers,
+            "threads": {name: t for name, (_, t) in routes.items()},
+            "rounds": max(int(rounds), 1),
             "wall_s": wall,
-            "parallel_speedup": wall["serial"] / wall["all"],
-            "speedup_over_fd_serial": wall["fd_serial"] / wall["all"],
+            "speedup_over_serial": wall["serial"] / wall["workers"],
+            "speedup_over_fd_serial": wall["fd_serial"] / wall["workers"],
         },
     }
 
@@ -329,7 +349,8 @@ def main(quick: bool = False, train: bool = False) -> int:
     """Run :func:`bench_vector` (and with ``train`` :func:`bench_residual_train`); print JSON."""
     res = bench_vector(**(QUICK if quick else {}))
     if train:
-        res.update(bench_residual_train(**({"steps": 128, "n_envs": 2} if quick else {})))
+        quick_run = {"steps": 128, "n_envs": 2, "rounds": 1}
+        res.update(bench_residual_train(**(quick_run if quick else {})))
     print(json.dumps(res, indent=2, allow_nan=False))
     return 0
 

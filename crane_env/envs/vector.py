@@ -41,6 +41,11 @@ from crane_env.model import kernels as _k
 from crane_env.model.coordinates import N_X
 from crane_env.model.simulation import BatchModel, n_substeps
 
+#: Task core attributes :meth:`CraneVectorEnv.configure_task` sets: the arrival
+#: tolerances [m], the scale of the drive-rest thresholds [-], the share of the
+#: drawn move [-].
+TASK_ATTRIBUTES = ("tol_pos", "tol_sway", "rest_speed_scale", "move_scale")
+
 
 class CraneVectorEnv(VectorEnv):
     """``num_envs`` cranes of one task, stepped together (see module docstring).
@@ -263,6 +268,27 @@ class CraneVectorEnv(VectorEnv):
             self._done[:] = False
         infos.update(stack_columns(n, cols, batched, row_info))
         return obs, rewards, terms, truncs, infos
+
+    def configure_task(self, **values: float) -> None:
+        """Set task attributes shared by every row (:data:`TASK_ATTRIBUTES`).
+
+        The arrival check reads the tolerances and the drive-rest scale at every
+        step; ``move_scale`` applies from each row's next reset on. A method
+        rather than attribute access so that it reaches envs in other processes
+        (``env_method``, :mod:`agents.sharded`). Raises ``ValueError`` on an
+        unknown name or a value that is not a positive finite number.
+        """
+        for name, value in values.items():
+            if name not in TASK_ATTRIBUTES:
+                raise ValueError(
+                    f"configure_task: unknown attribute {name!r}; one of {TASK_ATTRIBUTES}"
+                )
+            v = float(value)
+            if not (np.isfinite(v) and v > 0.0):
+                raise ValueError(
+                    f"configure_task: {name} must be positive and finite, got {value!r}"
+                )
+            setattr(self.core, name, v)
 
     def render(self):
         """Frames of all sub-environments (``rgb_array``)."""

@@ -70,20 +70,31 @@ def sway_jacobian(model: CraneModel, x0: np.ndarray, h: float = 1e-6) -> np.ndar
     relative.
     """
     q0, _ = model.kernel_q(x0)
-    kern = [int(np.flatnonzero(model.q_index == k)[0]) for k in model.qm_index]
+    kern = np.argmax(model.q_index[None, :] == model.qm_index[:, None], axis=1)  # q_m in q
     names = _gk.POINT_NAMES
-    i_pl, i_tr = names.index("payload"), names.index("trolley")
-    X = np.empty((3, len(names)))
     J = np.empty((2, len(kern)))
-    for a, k in enumerate(kern):
-        q = q0.copy()
-        q[k] = q0[k] + h
-        model.frame_points(q, X)
-        d = X[:2, i_pl] - X[:2, i_tr]
-        q[k] = q0[k] - h
-        model.frame_points(q, X)
-        J[:, a] = (d - (X[:2, i_pl] - X[:2, i_tr])) / (2 * h)
+    _sway_jacobian_kernel(
+        model.variant_index, q0, model.p, kern, names.index("payload"), names.index("trolley"),
+        h, np.empty((3, len(names))), J,
+    )  # fmt: skip
     return J
+
+
+@numba.njit(cache=True)
+def _sway_jacobian_kernel(variant, q0, p, kern, i_pl, i_tr, h, X, J):
+    """Central differences of :func:`sway_jacobian` in one compiled loop, into ``J``."""
+    q = q0.copy()
+    for a in range(kern.size):
+        k = kern[a]
+        q[k] = q0[k] + h
+        _gk.points(variant, q, p, X)
+        d0 = X[0, i_pl] - X[0, i_tr]
+        d1 = X[1, i_pl] - X[1, i_tr]
+        q[k] = q0[k] - h
+        _gk.points(variant, q, p, X)
+        J[0, a] = (d0 - (X[0, i_pl] - X[0, i_tr])) / (2 * h)
+        J[1, a] = (d1 - (X[1, i_pl] - X[1, i_tr])) / (2 * h)
+        q[k] = q0[k]
 
 
 @numba.njit(cache=True)
