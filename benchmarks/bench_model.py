@@ -25,11 +25,11 @@ the figures go into the README (Benchmarks).
 * ``vector_speedup``: env steps per second of the vector env (N = 64, all
   cores) over the single env's, measured side by side in this run
   (:func:`benchmarks.bench_vector.bench_vector`, all its figures under ``vector_env``).
-* ``residual_train_steps_per_s``, ``..._threads``, ``..._serial`` and
+* ``residual_train_steps_per_s``, ``..._workers``, ``..._serial`` and
   ``..._fd_serial``: residual PPO of the shipped transport settings end to end,
-  the cranes in one worker process per core (``train.py``'s default), in one
-  process with the batch on all cores, on one thread, and on one thread with the
-  LQR's plan by finite differences (:func:`benchmarks.bench_vector.bench_residual_train`,
+  in one process with the batch on all cores (``train.py``'s default), with the
+  cranes in one worker process per core, on one thread, and on one thread with
+  the LQR's plan by finite differences (:func:`benchmarks.bench_vector.bench_residual_train`,
   details under ``residual_train``; ``train_steps=0``: not run, None).
 * ``lqr_reset_ms`` (and ``lqr_reset_ms_fd``): the LQR's reset,
   ``benchmarks.bench_lqr.lqr_reset_ms`` (None with ``lqr_reset_note`` where that
@@ -230,7 +230,7 @@ def run_agents(
                                         rounds=1 if quick else 2))  # fmt: skip
     else:
         out.update({f"residual_train_steps_per_s{k}": None
-                    for k in ("", "_threads", "_serial", "_fd_serial")})  # fmt: skip
+                    for k in ("", "_workers", "_serial", "_fd_serial")})  # fmt: skip
     lqr_reset_ms = getattr(bench_lqr, "lqr_reset_ms", None)
     if lqr_reset_ms is None:
         out.update(lqr_reset_ms=None, lqr_reset_ms_fd=None,

@@ -19,10 +19,10 @@ Run: ``python benchmarks/bench_vector.py [--quick] [--train]`` from a source che
 * ``amdahl``: the decomposition below, with the measured parts.
 
 :func:`bench_residual_train` (``--train``, and ``crane-env bench --json``) times
-the residual PPO of the shipped transport settings end to end: with the cranes
-in one worker process per core (``train.py``'s default), in one process with
-the batch on all cores, on one thread, and on one thread with the LQR's plan by
-finite differences (``residual_train_steps_per_s``, ``..._threads``,
+the residual PPO of the shipped transport settings end to end: in one process
+with the batch on all cores (``train.py``'s default), with the cranes in one
+worker process per core, on one thread, and on one thread with the LQR's plan
+by finite differences (``residual_train_steps_per_s``, ``..._workers``,
 ``..._serial`` and ``..._fd_serial``).
 
 All figures come from one process and one run; the measurements of the single
@@ -259,10 +259,11 @@ def bench_residual_train(
     that the run is one rollout of ``steps`` transitions and one update. Timed:
     ``model.learn`` (the first reset with its LQR designs, the rollout, the update) on
 
-    * ``workers``: ``train.py``'s default, the cranes in one worker process per usable
-      core (:class:`agents.sharded.ShardedVecEnv`; their start-up and kernel loading
-      before the timing, as the in-process routes' warm-up);
-    * ``threads``: one process, the batch kernels on all cores (:func:`kernels.max_threads`);
+    * ``threads``: ``train.py``'s default, one process, the batch kernels on all cores
+      (:func:`kernels.max_threads`);
+    * ``workers``: the cranes in one worker process per usable core
+      (:class:`agents.sharded.ShardedVecEnv`, ``train.py --workers 0``; their start-up
+      and kernel loading before the timing, as the in-process routes' warm-up);
     * ``serial``: one process inside :func:`kernels.use_threads` ``(1)``;
     * ``fd_serial``: the route without the cheap plan, one thread and the LQR's
       reference planned by finite differences on the nonlinear model
@@ -292,7 +293,7 @@ def bench_residual_train(
     gamma = float(hp.get("gamma", 0.99))
     workers = min(usable_cores(), n_envs)
     # route -> (worker processes, kernel threads in this process)
-    routes = {"workers": (workers, 1), "threads": (1, kernels.max_threads()),
+    routes = {"threads": (1, kernels.max_threads()), "workers": (workers, 1),
               "serial": (1, 1), "fd_serial": (1, 1)}  # fmt: skip
     wall: dict[str, float] = {}
     with command_threads():
@@ -315,8 +316,8 @@ def bench_residual_train(
                 done = int(model.num_timesteps)
                 venv.close()
     return {
-        "residual_train_steps_per_s": done / wall["workers"],
-        "residual_train_steps_per_s_threads": done / wall["threads"],
+        "residual_train_steps_per_s": done / wall["threads"],
+        "residual_train_steps_per_s_workers": done / wall["workers"],
         "residual_train_steps_per_s_serial": done / wall["serial"],
         "residual_train_steps_per_s_fd_serial": done / wall["fd_serial"],
         "residual_train": {
@@ -331,8 +332,9 @@ def bench_residual_train(
             "threads": {name: t for name, (_, t) in routes.items()},
             "rounds": max(int(rounds), 1),
             "wall_s": wall,
-            "speedup_over_serial": wall["serial"] / wall["workers"],
-            "speedup_over_fd_serial": wall["fd_serial"] / wall["workers"],
+            "parallel_speedup": wall["serial"] / wall["threads"],
+            "workers_speedup": wall["serial"] / wall["workers"],
+            "speedup_over_fd_serial": wall["fd_serial"] / wall["threads"],
         },
     }
 
