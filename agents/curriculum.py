@@ -27,8 +27,11 @@ Configured in a hyperparameter file as::
 With ``gate`` the curriculum advances by the steps of a rollout only when at
 least that share of the last 100 training episodes arrived (SB3's
 ``ep_success_buffer``), and holds its stage otherwise: the stage follows
-what the agent has learned instead of the clock. Its progress lives in the
-callback: a resumed run starts a gated curriculum at its first stage again.
+what the agent has learned instead of the clock. Its progress (the gated
+step count) goes into every checkpoint set of :mod:`agents.train`
+(``curriculum.json``), so ``--resume`` continues at the stage reached; SB3
+does not save the success buffer, so the first rollout after a resume does
+not advance the stage.
 """
 
 from __future__ import annotations
@@ -131,6 +134,17 @@ def curriculum_callback(spec: CurriculumSpec):
     class _Cb(BaseCallback):
         stage = 0.0  # gated steps so far
         last = None  # step count at the previous rollout start
+
+        def state(self) -> dict[str, float]:
+            """What a checkpoint keeps: the stage (gated steps so far)."""
+            return {"stage": float(self.stage)}
+
+        def restore(self, state: Mapping[str, Any]) -> None:
+            """Continue from a checkpoint's :meth:`state`."""
+            stage = state.get("stage") if isinstance(state, Mapping) else None
+            if isinstance(stage, bool) or not isinstance(stage, (int, float)) or stage < 0:
+                raise ValueError(f"curriculum state: stage must be a number >= 0, got {stage!r}")
+            self.stage, self.last = float(stage), None
 
         def _on_rollout_start(self) -> None:
             now = self.model.num_timesteps

@@ -55,6 +55,9 @@ from agents.runs import (
 from agents.sharded import usable_cores
 from crane_env.util.atomic import atomic_write_bytes, atomic_write_text
 
+#: File of a checkpoint set holding the curriculum's progress (``curriculum_cb.state()``).
+CURRICULUM_STATE = "curriculum.json"
+
 __all__ = ["build_parser", "main", "make_env", "save_checkpoint", "last_checkpoint", "train"]
 
 
@@ -112,9 +115,13 @@ def make_env(
 
 
 class AtomicCheckpoint:
-    """SB3 callback factory: save model + VecNormalize + step count atomically every N steps."""
+    """SB3 callback factory: save model + VecNormalize + step count atomically every N steps.
 
-    def __new__(cls, folder: Path, save_freq: int):
+    ``extra``: a callable returning ``{file name: JSON-able object}`` written into
+    each set (:func:`save_checkpoint`).
+    """
+
+    def __new__(cls, folder: Path, save_freq: int, extra=None):
         from stable_baselines3.common.callbacks import BaseCallback
 
         class _Cb(BaseCallback):
@@ -127,21 +134,24 @@ class AtomicCheckpoint:
             def _on_step(self) -> bool:
                 if self.num_timesteps - self._last >= self.save_freq:
                     self._last = self.num_timesteps
-                    save_checkpoint(self.model, self.folder)
+                    save_checkpoint(self.model, self.folder, None if extra is None else extra())
                 return True
 
         return _Cb()
 
 
-def save_checkpoint(model, folder: Path) -> None:
+def save_checkpoint(model, folder: Path, extra: dict | None = None) -> None:
     """Write a checkpoint set atomically (:func:`agents.runs.checkpoint_set`).
 
-    The model, its ``VecNormalize`` statistics and (off-policy algorithms) the
-    replay buffer go into a fresh ``ckpt-<steps>/`` folder; then ``last.json``,
-    the pointer to it, is replaced atomically; older sets are removed. A crash
-    at any point leaves the previous consistent set in place.
+    The model, its ``VecNormalize`` statistics, (off-policy algorithms) the
+    replay buffer and the JSON files of ``extra`` (``{file name: object}``, e.g.
+    the curriculum's stage) go into a fresh ``ckpt-<steps>/`` folder; then
+    ``last.json``, the pointer to it, is replaced atomically; older sets are
+    removed. A crash at any point leaves the previous consistent set in place.
     """
     with checkpoint_set(folder, int(model.num_timesteps)) as tmp:
+        for name, obj in (extra or {}).items():
+            (tmp / name).write_text(json.dumps(obj, allow_nan=False))
         model.save(tmp / "model.zip")
         venv = model.get_vec_normalize_env()
         if venv is not None:
@@ -404,9 +414,16 @@ def train(args: argparse.Namespace, argv: list[str]) -> Path:
         if (folder / "eval" / "sway.npz").exists():
             with np.load(folder / "eval" / "sway.npz") as sw:
                 eval_cb.evaluations_sway = [list(r) for r in sw["sway"]]
+    curriculum_cb = None if curriculum is None else curriculum_callback(curriculum)
+    if curriculum_cb is not None and last is not None and (last / CURRICULUM_STATE).exists():
+        try:
+            curriculum_cb.restore(json.loads((last / CURRICULUM_STATE).read_text()))
+        except ValueError as exc:  # JSONDecodeError is a ValueError
+            raise ValueError(f"{last / CURRICULUM_STATE}: {exc}") from exc
+    extra = None if curriculum_cb is None else (lambda: {CURRICULUM_STATE: curriculum_cb.state()})
     callbacks = CallbackList(
-        [AtomicCheckpoint(ckpt, max(save_freq // n_envs, 1) * n_envs), eval_cb]
-        + ([] if curriculum is None else [curriculum_callback(curriculum)])
+        [AtomicCheckpoint(ckpt, max(save_freq // n_envs, 1) * n_envs, extra), eval_cb]
+        + ([] if curriculum_cb is None else [curriculum_cb])
     )
     t0 = time.perf_counter()
     if remaining:
@@ -418,7 +435,7 @@ def train(args: argparse.Namespace, argv: list[str]) -> Path:
             tb_log_name="run",
         )
     wall = time.perf_counter() - t0
-    save_checkpoint(model, ckpt)
+    save_checkpoint(model, ckpt, None if extra is None else extra())
     save_model(model, folder / "final_model.zip")
     if normalize:
         save_vecnormalize(model.get_vec_normalize_env(), folder / "vecnormalize.pkl")

@@ -152,3 +152,37 @@ def test_gated_curriculum_holds_until_enough_arrive():
         venv.close()
     with pytest.raises(ValueError, match="gate"):
         CurriculumSpec.from_config({**cfg, "gate": 1.5})
+
+
+def test_resume_continues_a_gated_curriculum_at_its_stage(tmp_path):
+    """Tolerances so loose that every episode arrives: the gate opens at every rollout
+    after the first (256 transitions each), so 1024 steps end at stage 768. Resumed to
+    1536 steps, the stage goes on from the checkpoint's 768 (the first rollout after
+    the resume does not advance: SB3 keeps no success buffer) to 1024; from the start
+    again it would end at 256."""
+    import json
+
+    from agents.runs import checkpoint_pointer
+    from tests.agents.test_agents import _train
+
+    hp = tmp_path / "ppo.yml"
+    hp.write_text(
+        "default:\n  n_timesteps: 1024\n  policy: MlpPolicy\n  normalize: true\n"
+        "  n_steps: 128\n  batch_size: 128\n  n_epochs: 1\n"
+        "  curriculum: {position_tolerance: [500.0, 0.3], sway_tolerance: [50.0, 0.1],"
+        " rest_speed_scale: [1000.0, 1.0], steps: 100000, gate: 0.5}\n"
+    )
+    args = ["--hyperparams", str(hp), "-f", str(tmp_path), "--n-envs", "2", "--no-progress",
+            "--no-final-eval", "--eval-freq", "100000", "--save-freq", "512"]  # fmt: skip
+
+    def stage() -> float:
+        ckpt = tmp_path / "ppo" / "CraneTransport-v0_0" / "checkpoints"
+        folder, _ = checkpoint_pointer(ckpt)
+        return json.loads((folder / "curriculum.json").read_text())["stage"]
+
+    out = _train(args)
+    assert out.returncode == 0, out.stderr
+    assert stage() == 768.0
+    out = _train([*args, "-n", "1536", "--resume"])
+    assert out.returncode == 0, out.stderr
+    assert stage() == 1024.0
