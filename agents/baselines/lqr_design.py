@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
-from crane_env.modal.analysis import ModalResult, modal_analysis
+from crane_env.modal.analysis import ModalResult, modal_analysis, modal_analysis_batch, rest_state
 from crane_env.modal.energy import grid_cell, sway_jacobian
 from crane_env.model.coordinates import ROPE_ANGLES
 from crane_env.model.simulation import CraneModel
@@ -458,10 +458,11 @@ def design_schedule(
     mode is carried.
     """
     res = {} if analyses is None else analyses
-    for x in nodes_x:
-        for l in nodes_l:
-            if (float(x), float(l)) not in res:
-                res[float(x), float(l)] = modal_analysis(model, float(x), float(l), check=False)
+    todo = [(float(x), float(l)) for x in nodes_x for l in nodes_l
+            if (float(x), float(l)) not in res]  # fmt: skip
+    todo = list(dict.fromkeys(todo))
+    x0s = [rest_state(model, x, l) for x, l in todo]  # what modal_analysis solves first
+    res.update(zip(todo, modal_analysis_batch(model, x0s), strict=True))
     radial = settings.observer_modes and radial_separated(model, nodes_x, nodes_l, res)
     x0, l0 = float(nodes_x[0]), float(nodes_l[0])
     first = design_problem(model, x0, l0, T, a_max, settings, None, radial, res[x0, l0])

@@ -360,15 +360,32 @@ def _block_modes(
 
     ``frozen`` (n_m, bool) are the DOFs left out (:func:`crane_env.model.simulation.frozen_mask`).
     """
-    n_m = M.shape[0]
+    w2, phi, dirs = block_modes_batch(M[None], K[None], frozen)
+    return w2[0], phi[0], dirs[0]
+
+
+def block_modes_batch(
+    Ms: np.ndarray, Ks: np.ndarray, frozen: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, list[list[str]]]:
+    """:func:`_block_modes` of B linearisations with the same frozen DOFs at once.
+
+    ``Ms``, ``Ks`` (B, n_m, n_m). Returns w2 (B, n) ascending per point, Phi
+    (B, n_m, n) and the directions of every point's modes. Each block's
+    eigenproblems are solved in one stacked call (LAPACK per matrix, as for
+    one point, so a point's modes do not depend on the batch it is in).
+    """
+    B, n_m = Ms.shape[0], Ms.shape[1]
     blocks, dirs = _block_index(n_m, np.asarray(frozen, dtype=bool).tobytes())
-    w2 = np.empty(len(dirs))
-    phi = np.zeros((n_m, len(dirs)))
+    w2 = np.empty((B, len(dirs)))
+    phi = np.zeros((B, n_m, len(dirs)))
     for idx, cols in blocks:
-        rows = idx[:, None]
-        w2[cols], phi[idx, cols] = generalized_eigh(K[rows, idx], M[rows, idx])
-    order = np.argsort(w2, kind="stable")
-    return w2[order], phi[:, order], [dirs[i] for i in order]
+        ix = np.ix_(idx, idx)
+        w2[:, cols], Y = generalized_eigh(Ks[:, ix[0], ix[1]], Ms[:, ix[0], ix[1]])
+        phi[:, idx, cols] = Y
+    order = np.argsort(w2, axis=1, kind="stable")
+    w2 = np.take_along_axis(w2, order, axis=1)
+    phi = np.take_along_axis(phi, order[:, None, :], axis=2)
+    return w2, phi, [[dirs[i] for i in o] for o in order]
 
 
 @functools.lru_cache(maxsize=16)
@@ -470,6 +487,24 @@ def modal_analysis(
     return _finish(model, x0, lin, w2, phi, dirs, damping_ratios)
 
 
+def modal_analysis_batch(model: CraneModel, x0s: Sequence[np.ndarray]) -> list[ModalResult]:
+    """:func:`modal_analysis` at B positions of rest already found (:func:`rest_state`).
+
+    The linearisations (39) one by one, the eigenproblems (55) of all points in one
+    stacked call per block (:func:`block_modes_batch`); each result equals
+    ``modal_analysis`` at that point bit for bit. For grids, whose rest states are
+    found in sequence from their neighbours' (warm starts).
+    """
+    if not len(x0s):
+        return []
+    lins = [model.linearise(x0) for x0 in x0s]
+    Ms = np.stack([lin.M for lin in lins])
+    Ks = np.stack([lin.K for lin in lins])
+    w2, phi, dirs = block_modes_batch(Ms, Ks, model.frozen)
+    return [_finish(model, x0, lin, w2[b], phi[b], dirs[b])
+            for b, (x0, lin) in enumerate(zip(x0s, lins, strict=True))]  # fmt: skip
+
+
 def reference_frequencies(
     params: CraneParameters | None = None,
     payload: float = 600.0,
@@ -487,7 +522,8 @@ def reference_frequencies(
 
 
 __all__ = [
-    "ModalResult", "OperatingRangeError", "modal_analysis", "mac", "generalized_eigh",
+    "ModalResult", "OperatingRangeError", "modal_analysis", "modal_analysis_batch", "mac",
+    "generalized_eigh", "block_modes_batch",
     "modal_damping_matrix", "state_space", "normalized_frequency", "pendulum_length",
     "check_operating_point", "rest_state", "reference_frequencies", "active_dofs", "KINDS",
     "DOF_GROUPS", "RADIAL_DOFS", "SLEWING_DOFS", "HOOK_ONLY_FROZEN", "PENDULUM_KINDS",

@@ -20,6 +20,8 @@ from crane_env.modal.analysis import (
     active_dofs,
     mac,
     modal_analysis,
+    modal_analysis_batch,
+    rest_state,
 )
 from crane_env.model import generated_kernels as _gk
 from crane_env.model.coordinates import N_M, N_Q, N_X, QA
@@ -228,13 +230,17 @@ class ModalEnergy:
         row_start = None
         q_guess = None
         self.directions: tuple[str, ...] = ()
-        for i, j in itertools.product(range(n_trolley), range(n_rope)):
+        grid = list(itertools.product(range(n_trolley), range(n_rope)))
+        x0s = []  # positions of rest (38), each warm-started from its neighbour's
+        for i, j in grid:
             if j == 0:
                 q_guess = None if row_start is None else row_start
-            r = modal_analysis(model, self.xs[i], self.ls[j], check=False, q_guess=q_guess)
-            q_guess = r.x0[qm]
+            x0s.append(rest_state(model, self.xs[i], self.ls[j], q_guess))
+            q_guess = x0s[-1][qm]
             if j == 0:
                 row_start = q_guess
+        for (i, j), r in zip(grid, modal_analysis_batch(model, x0s), strict=True):
+            if j == 0:
                 ref_phi = None if i == 0 else self._phi_first_col
                 ref_M = None if i == 0 else self._M_first_col
             phi, w2, kinds = r.shapes, r.omega**2, r.kinds

@@ -117,6 +117,21 @@ def test_modal_analysis_equals_the_formulas(params, effects):
             assert np.array_equal(res.damping, D)
 
 
+@pytest.mark.parametrize("effects", EFFECTS[:3], ids=lambda e: "+".join(e or {"base": 0}))
+def test_batch_of_points_equals_one_point_at_a_time(params, effects):
+    """modal_analysis_batch (stacked eigenproblems) against modal_analysis per point,
+    over operating points with and without payload (hook-only models freeze DOFs)."""
+    for op in OPS:
+        model = build_model(params, op, effects)
+        x0s = [modal.rest_state(model, x_tr, l) for x_tr, l in POSITIONS]
+        for (x_tr, l), got in zip(POSITIONS, modal.modal_analysis_batch(model, x0s), strict=True):
+            ref = modal.modal_analysis(model, x_tr, l, check=False)
+            for f in ("omega", "shapes", "energy_fractions", "x0", "normalized"):
+                assert np.array_equal(getattr(got, f), getattr(ref, f)), f
+            assert (got.directions, got.kinds) == (ref.directions, ref.kinds)
+    assert modal.modal_analysis_batch(model, []) == []
+
+
 def test_rest_state_warm_start_and_frozen_dofs(params):
     """q_guess and the hook-only model's frozen DOFs: the plain Newton iteration's answer."""
     model = CraneModel(params, OperatingPoint(0.0, 150.0, 2.0))
