@@ -417,10 +417,23 @@ def _finish(
             f"linearisation (39) is not positive definite (w^2 = {w2.min():.3g}): "
             "the position of rest is unstable"
         )
-    hook_only = model.op.payload_mass == 0.0
     phi = normalise_signs(phi, lin.M)
-    omega = np.sqrt(w2)
     frac = group_energies(phi, w2, lin.M, lin.K)
+    return _result(model, x0, lin, np.sqrt(w2), phi, dirs, frac, damping_ratios)
+
+
+def _result(
+    model: CraneModel,
+    x0: np.ndarray,
+    lin: LinearModel,
+    omega: np.ndarray,
+    phi: np.ndarray,
+    dirs: list[str],
+    frac: np.ndarray,
+    damping_ratios=None,
+) -> ModalResult:
+    """The :class:`ModalResult` of sign-normalised modes and their energy fractions."""
+    hook_only = model.op.payload_mass == 0.0
     kinds = mode_kinds(frac, phi, dirs, hook_only)
     x_tr, l = (float(v) for v in x0[QA][1:])
     D = zs = None
@@ -501,7 +514,25 @@ def modal_analysis_batch(model: CraneModel, x0s: Sequence[np.ndarray]) -> list[M
     Ms = np.stack([lin.M for lin in lins])
     Ks = np.stack([lin.K for lin in lins])
     w2, phi, dirs = block_modes_batch(Ms, Ks, model.frozen)
-    return [_finish(model, x0, lin, w2[b], phi[b], dirs[b])
+    if np.any(w2 <= 0):
+        raise SimulationError(
+            f"linearisation (39) is not positive definite (w^2 = {w2.min():.3g}): "
+            "the position of rest is unstable"
+        )
+    # normalise_signs and group_energies of every point, stacked (same operations)
+    wgt = phi * np.sqrt(np.diagonal(Ms, axis1=1, axis2=2))[:, :, None]
+    k = np.argmax(np.abs(wgt), axis=1)
+    sgn = np.sign(np.take_along_axis(wgt, k[:, None, :], axis=1))
+    sgn[sgn == 0] = 1.0
+    phi = phi * sgn
+    groups = _group_index(phi.shape[1])
+    frac = np.empty((len(x0s), phi.shape[2], len(groups)))
+    for g, idx in enumerate(groups):
+        p = phi[:, idx]
+        frac[:, :, g] = 0.5 * np.einsum("bim,bij,bjm->bm", p, Ks[:, idx[:, None], idx], p)
+    frac = np.clip(frac, 0.0, None)
+    frac = frac / frac.sum(axis=2, keepdims=True)
+    return [_result(model, x0, lin, np.sqrt(w2[b]), phi[b], dirs[b], frac[b])
             for b, (x0, lin) in enumerate(zip(x0s, lins, strict=True))]  # fmt: skip
 
 
