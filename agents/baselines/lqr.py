@@ -38,6 +38,7 @@ import numpy as np
 from agents.baselines.lqr_design import (
     RADIAL_SEPARATION,
     DesignSettings,
+    PackedSchedule,
     closed_loop,
     closed_loop_eigenvalues,
     design,
@@ -318,6 +319,7 @@ class LQRPolicy:
             self.schedule, self.spectral_radius, self.radial_observer = design_schedule(
                 model, self.nodes_x, self.nodes_l, T, self._a_max, self.settings, analyses
             )
+            self._packed = PackedSchedule(self.schedule)  # the per-step interpolation
             if planning is not None:
                 self.plan = planning.result()
         if self.plan is not None:
@@ -424,6 +426,10 @@ class LQRPolicy:
         ``x_tr``, ``l`` scalars, or arrays of one shape ``s``: every matrix then gets
         the leading shape ``s``. ``keys``: only these entries of the schedule.
         """
+        packed = getattr(self, "_packed", None)
+        if (keys is None and np.ndim(x_tr) == 0 and np.ndim(l) == 0 and packed is not None
+                and packed.source is self.schedule):  # fmt: skip
+            return packed.at(self.nodes_x, self.nodes_l, x_tr, l)
         return interpolate(self.schedule, self.nodes_x, self.nodes_l, x_tr, l, keys)
 
     def act(self, obs: np.ndarray, info: dict) -> np.ndarray:

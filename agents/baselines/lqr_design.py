@@ -241,6 +241,39 @@ def interpolate(
     return out
 
 
+class PackedSchedule:
+    """A schedule's matrices of each grid node in one row, for the per-step interpolation.
+
+    :meth:`at` gives what :func:`interpolate` gives at a scalar (x_tr, l), bit for
+    bit (the same four weighted terms, summed in the same order, for every entry),
+    with one interpolation of the packed row instead of one per matrix. The
+    matrices it returns are views of one fresh array per call.
+    """
+
+    def __init__(self, schedule: dict[str, np.ndarray]) -> None:
+        self.source = schedule
+        self.keys = tuple(schedule)
+        first = schedule[self.keys[0]]
+        n_x, n_l = first.shape[:2]
+        self.shapes = [schedule[k].shape[2:] for k in self.keys]
+        self.data = np.concatenate(
+            [schedule[k].reshape(n_x, n_l, -1) for k in self.keys], axis=2
+        )
+        bounds = np.cumsum([0] + [int(np.prod(sh)) for sh in self.shapes])
+        self.slices = [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+
+    def at(self, nodes_x: np.ndarray, nodes_l: np.ndarray, x_tr: float, l: float
+           ) -> dict[str, np.ndarray]:  # fmt: skip
+        """Every matrix interpolated bilinearly at the scalars (x_tr, l) [m] (clamped)."""
+        i0, i1, a = cell(nodes_x, x_tr)
+        j0, j1, b = cell(nodes_l, l)
+        G = self.data
+        row = ((1 - a) * (1 - b) * G[i0, j0] + a * (1 - b) * G[i1, j0]
+               + (1 - a) * b * G[i0, j1] + a * b * G[i1, j1])  # fmt: skip
+        return {k: row[sl].reshape(sh)
+                for k, sl, sh in zip(self.keys, self.slices, self.shapes, strict=True)}  # fmt: skip
+
+
 def weights(
     settings: DesignSettings, a_max: np.ndarray, x_tr: float, m: int = 2
 ) -> tuple[np.ndarray, np.ndarray]:

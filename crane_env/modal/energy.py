@@ -271,6 +271,7 @@ class ModalEnergy:
                 self._phi_first_col, self._M_first_col = phi, r.linear.M
         self.Q0, self.PP, self.W2, self.PEND, self.SW = Q0, PP, W2, PEND, SW
         self._out = np.empty(n)
+        self._lowest: dict[tuple[int, int], tuple[int, ...]] = {}  # lowest_pendulum_modes
         self._X1 = np.empty((1, model.n_x))
         self._g1 = np.empty((1, 3))
         self._m1 = np.empty((1, n))
@@ -347,11 +348,15 @@ class ModalEnergy:
         i, s = grid_cell(self.xs, x_tr)
         j, t = grid_cell(self.ls, l)
         ii, jj = i + (1 if s > 0.5 else 0), j + (1 if t > 0.5 else 0)
+        cached = self._lowest.get((ii, jj))  # per node: the per-step path asks again and again
+        if cached is not None:
+            return list(cached)
         out = []
         for d in dict.fromkeys(self.directions):
             ks = [k for k, dk in enumerate(self.directions) if dk == d and self.PEND[ii, jj, k]]
             if ks:
                 out.append(min(ks, key=lambda k: self.W2[ii, jj, k]))
+        self._lowest[ii, jj] = tuple(out)
         return out
 
     def rest(self, x_tr: float, l: float) -> np.ndarray:

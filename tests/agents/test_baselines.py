@@ -351,6 +351,32 @@ def test_lqr_schedule_interpolates_arrays_as_scalars():
     np.testing.assert_array_equal(p.scheduled(xs[0], ls[-1])["K"], p.schedule["K"][0, -1])
 
 
+def test_packed_schedule_is_the_interpolation_bit_for_bit():
+    """The per-step path (one interpolation of the packed matrices) against
+    ``interpolate`` per matrix, inside, on and outside the grid, and on a grid of one
+    rope node."""
+    from agents.baselines.lqr_design import PackedSchedule, interpolate
+
+    env = gym.make("crane_env/CraneTransport-v0")
+    env.reset(seed=3)
+    p = LQRPolicy()
+    p.reset(context_from_env(env))
+    rng = np.random.default_rng(0)
+    xs = [*rng.uniform(p.nodes_x[0] - 2.0, p.nodes_x[-1] + 2.0, 20), p.nodes_x[1]]
+    ls = [*rng.uniform(p.nodes_l[0] - 2.0, p.nodes_l[-1] + 2.0, 20), p.nodes_l[-1]]
+    one_rope = {k: v[:, :1] for k, v in p.schedule.items()}
+    for sched, nodes_l in ((p.schedule, p.nodes_l), (one_rope, p.nodes_l[:1])):
+        packed = PackedSchedule(sched)
+        for x, l in zip(xs, ls, strict=True):
+            got = packed.at(p.nodes_x, nodes_l, x, l)
+            ref = interpolate(sched, p.nodes_x, nodes_l, x, l)
+            assert got.keys() == ref.keys()
+            for k in ref:
+                assert got[k].shape == ref[k].shape and np.array_equal(got[k], ref[k]), k
+    d = p.scheduled(xs[0], ls[0])  # the policy's own per-step call takes the packed path
+    assert len({id(v.base) for v in d.values()}) == 1 and d["K"].base is not None
+
+
 def test_lqr_a_max_is_the_episodes_drive_limits():
     """``a_max`` (what the residual's reference shift converts with) is the episode's
     limits after ``reset`` and a clear error before it."""
