@@ -367,7 +367,7 @@ class TaskCore:
         energy = ModalEnergy(model=model, n_trolley=grid[0], n_rope=grid[1])
         damping = {**self.damping, **rnd.drawn_damping(d)}  # drawn ones override the env's
         if any(z > 0.0 for z in damping.values()):  # modal damping, eq. (40)
-            from crane_env.sysid.virtual import apply_damping
+            from crane_env.modal.damping import apply_damping
 
             apply_damping(model, x_start, l0, damping)
             model.D = model.D + getattr(model, "gear_damping", 0.0)  # slewing_compliance

@@ -318,7 +318,7 @@ def drawn_damping(drawn: Mapping[str, float]) -> dict[str, float]:
     Returns
     -------
     dict
-        The ratios [-] by the mode groups of :func:`crane_env.sysid.virtual.apply_damping`
+        The ratios [-] by the mode groups of :func:`crane_env.modal.damping.apply_damping`
         (``structural``, ``pendulum``).
     """
     names = {"zeta_s": "structural", "zeta_p": "pendulum"}

@@ -10,6 +10,8 @@
   :class:`Approach`).
 * :mod:`~crane_env.modal.energy`: modal energies for reward shaping (:class:`ModalEnergy`,
   :func:`sway_jacobian`).
+* :mod:`~crane_env.modal.damping`: modal damping by mode kind (:func:`damping_ratios`,
+  :func:`apply_damping`; not imported here).
 * :mod:`~crane_env.modal.ranges`: working-range checks (:func:`check_operating_point`).
 * :mod:`~crane_env.modal.plots`: figures (matplotlib, optional; not imported here).
 """

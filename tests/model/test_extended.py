@@ -299,7 +299,7 @@ def test_env_with_extensions(effects):
 def test_env_with_damping_extensions():
     """pendulum_damping in the env: eq. (40) damping of the pendulum modes, the swing decays."""
     from crane_env.envs.crane import CraneSwayDampingEnv
-    from crane_env.sysid.virtual import apply_damping
+    from crane_env.modal.damping import apply_damping
 
     def pendulum_energy(effects):
         env = CraneSwayDampingEnv(effects=effects, modal_grid=(2, 2))
