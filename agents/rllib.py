@@ -120,17 +120,22 @@ def _find_filter(env_runner) -> Any | None:
 
 def filter_stats(algo) -> dict[str, np.ndarray] | None:
     """Observation mean / std / clip of the algorithm's MeanStdFilter (merged over runners)."""
+    from ray.rllib.utils.filter import RunningStat
+
     f = _find_filter(algo.env_runner)
     if f is None:
         return None
-    if f._filters is None:
-        f._init_new_filters()
-    flt = f._filters[None]
-    rs = flt.running_stats
+    state = f.get_state()  # {agent id: filter state}; single-agent: the key None
+    agent = state[None] if None in state else next(iter(state.values()))
+    stats = [RunningStat.from_state(s) for s in agent["running_stats"]]
+    if len(stats) != 1:
+        raise ValueError(f"MeanStdFilter of {len(stats)} observation components; "
+                         "the crane envs have one Box observation")  # fmt: skip
+    rs = stats[0]
     return {
         "mean": np.asarray(rs.mean, dtype=np.float64),
         "std": np.asarray(rs.std, dtype=np.float64),
-        "clip": np.float64(flt.clip or 0.0),
+        "clip": np.float64(agent["clip_by_value"] or 0.0),
         "eps": np.float64(1e-8),  # RLlib's SMALL_NUMBER
     }
 
