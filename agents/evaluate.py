@@ -63,7 +63,7 @@ from agents.runs import (
 from agents.sway_batch import ResidualSwayBatch
 from crane_env.envs import metrics
 from crane_env.envs.metrics import RESIDUAL_WINDOW_S, residual_sway
-from crane_env.envs.vector import CraneVectorEnv
+from crane_env.envs.vector import CraneVectorEnv, info_row
 from crane_env.model import kernels
 from crane_env.util.atomic import atomic_write_text
 from crane_env.util.progress import progress
@@ -253,19 +253,6 @@ def slot_copy(policy):
         return None
 
 
-def _row(infos: dict, i: int) -> dict:
-    """Row ``i`` of a vector env's dict-of-arrays info, as a single env's info."""
-    out = {}
-    for k, v in infos.items():
-        if k.startswith("_"):
-            continue
-        mask = infos.get("_" + k)
-        if mask is not None and not mask[i]:
-            continue
-        out[k] = _row(v, i) if isinstance(v, dict) else v[i]
-    return out
-
-
 class _Slot:
     """What one vector slot runs: a job (index into the jobs) and its episode."""
 
@@ -305,7 +292,7 @@ def _vector_range(
 
     obs, infos = venv.reset(seed=[jobs[j][1] for j in range(n)])
     for i in range(n):
-        start(i, i, obs[i], _row(infos, i))
+        start(i, i, obs[i], info_row(infos, i))
     actions = np.zeros((n, 3), dtype=np.float32)
     while any(sl.state != "idle" for sl in slot):
         for i, sl in enumerate(slot):
@@ -316,11 +303,11 @@ def _vector_range(
         pool.step()
         for i, sl in enumerate(slot):
             if sl.state == "reset":  # the row's autoreset drew the job's episode
-                start(i, sl.job, obs[i], _row(infos, i))
+                start(i, sl.job, obs[i], info_row(infos, i))
                 continue
             if sl.state != "run":
                 continue
-            info = _row(infos, i)
+            info = info_row(infos, i)
             sl.tally.step(sl.action, rew[i], venv.payload_sway(i), info)
             sl.obs, sl.info = obs[i], info
             if term[i] or trunc[i]:

@@ -354,7 +354,7 @@ def make_sb3_vec_env(
         def reset(self):
             obs, infos = self.inner.reset(seed=self._seed)
             self._seed = None
-            self.reset_infos = [_row(infos, i) for i in range(self.num_envs)]
+            self.reset_infos = [info_row(infos, i) for i in range(self.num_envs)]
             return obs
 
         def step_async(self, actions) -> None:
@@ -408,7 +408,7 @@ def make_sb3_vec_env(
 
 
 def _rows(infos: dict, n: int) -> list[dict]:
-    """``[_row(infos, i) for i in range(n)]`` in one pass over the keys (same dicts, same
+    """``[info_row(infos, i) for i in range(n)]`` in one pass over the keys (same dicts, same
     values: numpy scalars and row views of the stacked arrays)."""
     out: list[dict] = [{} for _ in range(n)]
     for k, v in infos.items():
@@ -421,8 +421,10 @@ def _rows(infos: dict, n: int) -> list[dict]:
     return out
 
 
-def _row(infos: dict, i: int) -> dict:
-    """Info of sub-env ``i`` from Gymnasium's dict-of-arrays vector info."""
+def info_row(infos: dict, i: int) -> dict:
+    """Info of sub-env ``i`` from Gymnasium's dict-of-arrays vector info, as a single
+    env's info: the entries whose mask ``_key`` marks row ``i``, nested dicts row by
+    row; the masks and the same-step autoreset's ``final_obs`` / ``final_info`` left out."""
     out = {}
     for k, v in infos.items():
         if k.startswith("_") or k in ("final_obs", "final_info"):
@@ -430,5 +432,5 @@ def _row(infos: dict, i: int) -> dict:
         mask = infos.get("_" + k)
         if mask is not None and not mask[i]:
             continue
-        out[k] = _row(v, i) if isinstance(v, dict) else v[i]
+        out[k] = info_row(v, i) if isinstance(v, dict) else v[i]
     return out

@@ -18,7 +18,7 @@ from gymnasium.vector import AutoresetMode
 
 import crane_env
 from crane_env.envs.infos import stack_columns, stack_infos
-from crane_env.envs.vector import CraneVectorEnv, _row, _rows
+from crane_env.envs.vector import CraneVectorEnv, _rows, info_row
 from crane_env.modal.energy import EnergyRows, ModalEnergy
 
 TRANSPORT, SWAY = crane_env.ENV_IDS
@@ -129,7 +129,7 @@ def test_field_vector_env_equals_single_envs_through_resets(mode):
         env = gym.make(TRANSPORT, randomization="field", max_episode_steps=MAX_STEPS, **EARLY)
         obs, info = env.reset(seed=30 + i)
         np.testing.assert_array_equal(vobs[i], obs)
-        _equal(_row(vinfo, i), info)
+        _equal(info_row(vinfo, i), info)
         done = False
         for t, (o, r, term, trunc, inf) in enumerate(steps):
             if done and mode == AutoresetMode.NEXT_STEP:  # the vector env resets this step
@@ -144,11 +144,11 @@ def test_field_vector_env_equals_single_envs_through_resets(mode):
                 want_obs, want_info = obs, info
                 if done and mode == AutoresetMode.SAME_STEP:
                     np.testing.assert_array_equal(inf["final_obs"][i], obs)
-                    _equal(_row(inf["final_info"], i), info, f"final_info {t}")
+                    _equal(info_row(inf["final_info"], i), info, f"final_info {t}")
                     want_obs, want_info = env.reset()
                     done = False
             np.testing.assert_array_equal(o[i], want_obs)
-            _equal(_row(inf, i), want_info, f"step {t}")
+            _equal(info_row(inf, i), want_info, f"step {t}")
     ends = np.array([s[2] | s[3] for s in steps])
     assert ends[:, STILL].sum() > ends[:, [1, 3]].sum() > 0  # early arrivals and time limits
 
@@ -164,7 +164,7 @@ def test_sb3_rows_equal_row_by_row_extraction():
         *_, infos = venv.step(a)
         for part in (infos, infos.get("final_info")):
             if part is not None:
-                _same(_rows(part, N), [_row(part, i) for i in range(N)])
+                _same(_rows(part, N), [info_row(part, i) for i in range(N)])
         ended += "final_info" in infos
     assert ended >= 2
 
