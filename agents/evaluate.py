@@ -37,7 +37,6 @@ from collections import deque
 from pathlib import Path
 
 import numpy as np
-from gymnasium.utils import seeding
 
 from agents.bounds import drive_limit_bound
 from agents.policy import EpisodeContext, context_from_env, context_from_episode
@@ -61,7 +60,6 @@ from agents.runs import (
     run_engine,
 )
 from agents.sway_batch import ResidualSwayBatch
-from crane_env.envs import metrics
 from crane_env.envs.metrics import RESIDUAL_WINDOW_S, residual_sway
 from crane_env.envs.vector import CraneVectorEnv, info_row
 from crane_env.model import kernels
@@ -75,7 +73,7 @@ VECTOR_SLOTS = 16
 
 __all__ = [
     "PRETRAINED", "RANGES", "RESIDUAL_WINDOW_S", "VECTOR_SLOTS", "EpisodeResult", "EpisodeTally",
-    "ResidualSwayBatch", "SB3Policy", "SlotVectorEnv", "build_parser", "build_policies",
+    "ResidualSwayBatch", "SB3Policy", "build_parser", "build_policies",
     "evaluate", "load_run_policy", "main", "residual_sway", "run_engine", "run_episode",
     "slot_copy",
 ]  # fmt: skip
@@ -186,46 +184,11 @@ def run_episode(env, policy, seed: int, keep_trace: bool = False) -> EpisodeResu
     return tally.result(success, u.core.hold_time, u.residual_sway())
 
 
-class SlotVectorEnv(CraneVectorEnv):
-    """The compiled vector env with a chosen seed for each row's next episode.
-
-    :meth:`seed_next` makes the row's next autoreset (next-step mode) draw its
-    episode as a single env's ``reset(seed=seed)``; :meth:`park` stops a row with
-    no episode left to run (it stays resetting, which the kernel skips, and draws
-    no new episode); :meth:`payload_sway`: the single env's, of one row.
-    """
-
-    def __init__(self, *args, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
-        self.parked = np.zeros(self.num_envs, dtype=bool)
-
-    def seed_next(self, i: int, seed: int) -> None:
-        """Row ``i``'s next episode is the one a single env draws with ``reset(seed=seed)``."""
-        self._rngs[i] = seeding.np_random(seed)[0]
-
-    def park(self, i: int) -> None:
-        """Stop row ``i`` (at the end of its episode) for the rest of the run."""
-        self.parked[i] = True
-        self._done[i] = True
-
-    def _new_episode(self, i: int, options: dict | None) -> None:
-        if not self.parked[i]:
-            super()._new_episode(i, options)
-
-    def step(self, actions):
-        """:meth:`CraneVectorEnv.step`; the parked rows stay parked."""
-        out = super().step(actions)
-        self._done[self.parked] = True
-        return out
-
-    def payload_sway(self, i: int) -> float:
-        """Payload sway [m] of row ``i`` at its last observation."""
-        return metrics.payload_sway(self._pts[i])
-
-
 def slot_vector_env(env_id: str, num_envs: int, randomization: str, env_kwargs: dict):
-    """A :class:`SlotVectorEnv` of ``num_envs`` rows with what ``gymnasium.make(env_id,
-    randomization=..., **env_kwargs)`` builds (the spec's kwargs and step limit)."""
+    """A :class:`crane_env.envs.vector.CraneVectorEnv` of ``num_envs`` rows (next-step
+    autoreset; its rows' episodes chosen by ``seed_next``, stopped by ``park``) with what
+    ``gymnasium.make(env_id, randomization=..., **env_kwargs)`` builds (the spec's kwargs
+    and step limit)."""
     import gymnasium as gym
     from gymnasium.envs.registration import load_env_creator
 
@@ -233,7 +196,7 @@ def slot_vector_env(env_id: str, num_envs: int, randomization: str, env_kwargs: 
     kw = {**spec.kwargs, **env_kwargs, "randomization": randomization}
     max_steps = kw.pop("max_episode_steps", spec.max_episode_steps)
     task = load_env_creator(spec.entry_point).task
-    return SlotVectorEnv(num_envs, task=task, max_episode_steps=max_steps, **kw)
+    return CraneVectorEnv(num_envs, task=task, max_episode_steps=max_steps, **kw)
 
 
 def slot_copy(policy):

@@ -33,6 +33,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from crane_env.envs import metrics
 from crane_env.envs.batch_reward import BatchTask
 from crane_env.envs.core import TaskCore
 from crane_env.envs.infos import stack_columns
@@ -108,6 +109,8 @@ class CraneVectorEnv(VectorEnv):
         self._sens = np.zeros((num_envs, 12))
         self._S = np.tile(self.core.imu, (num_envs, 1))
         self._done = np.zeros(num_envs, dtype=bool)
+        #: rows stopped by :meth:`park` (they draw no new episode)
+        self.parked = np.zeros(num_envs, dtype=bool)
         self._obs = np.zeros((num_envs, len(self.core.obs_low)), dtype=np.float32)
         lagged = self.core.lagged
         # drive lag: per-row lag output [rad/s^2, m/s^2, m/s^2] and time constant [s]
@@ -118,6 +121,8 @@ class CraneVectorEnv(VectorEnv):
 
     # ------------------------------------------------------------------ helpers
     def _new_episode(self, i: int, options: dict | None) -> None:
+        if self.parked[i]:
+            return
         ep = self.core.new_episode(self._rngs[i], options)
         self.episodes[i] = ep
         if self._batch is None:
@@ -155,7 +160,8 @@ class CraneVectorEnv(VectorEnv):
 
     # ---------------------------------------------------------------------- API
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
-        """Reset all sub-environments (``seed + i`` for sub-env ``i`` when ``seed`` is an int)."""
+        """Reset all sub-environments (``seed + i`` for sub-env ``i`` when ``seed`` is an int);
+        parked rows (:meth:`park`) run again."""
         if seed is not None:
             seeds = (
                 [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else list(seed)
@@ -163,6 +169,7 @@ class CraneVectorEnv(VectorEnv):
             if len(seeds) != self.num_envs:
                 raise ValueError(f"expected {self.num_envs} seeds, got {len(seeds)}")
             self._rngs = [seeding.np_random(s)[0] for s in seeds]
+        self.parked[:] = False
         infos: dict = {}
         for i in range(self.num_envs):
             self._new_episode(i, options)
@@ -267,7 +274,26 @@ class CraneVectorEnv(VectorEnv):
             obs = self._obs.copy()
             self._done[:] = False
         infos.update(stack_columns(n, cols, batched, row_info))
+        self._done[self.parked] = True  # parked rows stay done
         return obs, rewards, terms, truncs, infos
+
+    # ------------------------------------------------------------ row control
+    def seed_next(self, i: int, seed: int) -> None:
+        """Row ``i``'s next episode is the one a single env draws with ``reset(seed=seed)``
+        (at its next autoreset, or at the next :meth:`reset` without a seed)."""
+        self._rngs[i] = seeding.np_random(seed)[0]
+
+    def park(self, i: int) -> None:
+        """Stop row ``i`` now, until the next :meth:`reset`: it stays done, draws no new
+        episode and the kernels skip it (a batch of runs of unequal length parks each
+        row whose last episode has ended)."""
+        self.parked[i] = True
+        self._done[i] = True
+
+    def payload_sway(self, i: int) -> float:
+        """Payload sway [m] of row ``i`` at its last observation
+        (:func:`crane_env.envs.metrics.payload_sway`, as the single env's)."""
+        return metrics.payload_sway(self._pts[i])
 
     def configure_task(self, **values: float) -> None:
         """Set task attributes shared by every row (:data:`TASK_ATTRIBUTES`).

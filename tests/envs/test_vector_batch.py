@@ -252,3 +252,27 @@ def test_energy_rows_equal_modal_energy_groups():
             assert isinstance(ep.energy, ModalEnergy)
             want = np.array(ep.energy.groups(X[i, : ep.model.n_x]))
             assert out[i].tobytes() == want.tobytes()
+
+
+def test_seed_next_and_park_control_single_rows():
+    """``seed_next`` makes a row's next episode the single env's ``reset(seed=...)``;
+    a parked row stays done with its last episode and no new one; ``reset`` runs it again."""
+    venv = CraneVectorEnv(2, max_episode_steps=3, **EARLY)
+    venv.reset(seed=0)
+    venv.seed_next(1, 77)
+    for _ in range(4):  # the rows end at the step limit, the next step resets them
+        venv.step(np.zeros((2, 3)))
+    single = gym.make(TRANSPORT, **EARLY).unwrapped
+    single.reset(seed=77)
+    np.testing.assert_array_equal(venv.episodes[1].x, single.episode.x)
+    np.testing.assert_array_equal(venv.episodes[1].target, single.episode.target)
+    venv.park(0)
+    ep = venv.episodes[0]
+    x_parked = ep.x.copy()
+    for _ in range(8):
+        *_, infos = venv.step(np.ones((2, 3)))
+        assert venv.episodes[0] is ep and venv.parked[0]
+    np.testing.assert_array_equal(venv.episodes[0].x, x_parked)  # not integrated while parked
+    assert 0.0 <= venv.payload_sway(1) < 10.0
+    venv.reset(seed=1)
+    assert not venv.parked.any() and venv.episodes[0] is not ep
