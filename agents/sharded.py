@@ -143,9 +143,16 @@ def _worker(conn, build: dict, warm_up: bool) -> None:
     conn.close()
 
 
+#: Modules the fork server imports once, so that each worker starts with them loaded.
+PRELOAD = ["agents.sharded", "agents.residual", "crane_env.envs.vector"]
+
+
 def _context():
-    methods = mp.get_all_start_methods()
-    return mp.get_context("forkserver" if "forkserver" in methods else "spawn")
+    if "forkserver" not in mp.get_all_start_methods():
+        return mp.get_context("spawn")
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(PRELOAD)  # takes effect when the server starts
+    return ctx
 
 
 def _sb3_vec_env_base():

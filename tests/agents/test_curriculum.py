@@ -162,8 +162,8 @@ def test_resume_continues_a_gated_curriculum_at_its_stage(tmp_path):
     again it would end at 256."""
     import json
 
+    from agents import train
     from agents.runs import checkpoint_pointer
-    from tests.agents.test_agents import _train
 
     hp = tmp_path / "ppo.yml"
     hp.write_text(
@@ -180,9 +180,7 @@ def test_resume_continues_a_gated_curriculum_at_its_stage(tmp_path):
         folder, _ = checkpoint_pointer(ckpt)
         return json.loads((folder / "curriculum.json").read_text())["stage"]
 
-    out = _train(args)
-    assert out.returncode == 0, out.stderr
+    assert train.main(args) == 0
     assert stage() == 768.0
-    out = _train([*args, "-n", "1536", "--resume"])
-    assert out.returncode == 0, out.stderr
+    assert train.main([*args, "-n", "1536", "--resume"]) == 0
     assert stage() == 1024.0
