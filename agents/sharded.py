@@ -20,7 +20,14 @@ count changes the wall time only.
 Messages are pickled over pipes (``forkserver`` start method where the
 platform has it, else ``spawn``). An exception in a worker is raised in the
 caller with a note naming the worker, its rows and the worker's traceback; a
-worker that dies is reported with its exit code.
+worker that dies is reported with its exit code. Either, during a step, closes
+the env: the other workers' rows have moved on and the batch is out of step.
+Actions are checked (shape, finite) before any worker gets them.
+
+Each worker's env numbers its rows from 0 and holds its own task core: a
+setting all rows share (``env_method("configure_task", ...)``, ``set_attr``)
+reaches every row only with ``indices=None``; the env methods that take a row
+number (:data:`ROW_METHODS`) are refused.
 """
 
 from __future__ import annotations
@@ -34,7 +41,10 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["ShardedVecEnv", "split_rows", "usable_cores"]
+__all__ = ["ROW_METHODS", "ShardedVecEnv", "split_rows", "usable_cores"]
+
+#: Env methods whose arguments name a row of the env (refused by ``env_method``).
+ROW_METHODS = ("seed_next", "park", "payload_sway")
 
 
 def usable_cores() -> int:
@@ -198,22 +208,22 @@ class ShardedVecEnv(_sb3_vec_env_base()):
         ctx = _context()
         self._conns, self._procs = [], []
         self.closed = False
-        for a, b in self.blocks:
-            build = {
-                "env_id": env_id,
-                "n_envs": b - a,
-                "seed": None if seed is None else seed + a,
-                "env_kwargs": dict(env_kwargs or {}),
-                "residual": residual,
-                "gamma": gamma,
-            }
-            parent, child = ctx.Pipe()
-            proc = ctx.Process(target=_worker, args=(child, build, warm_up), daemon=True)
-            proc.start()
-            child.close()
-            self._conns.append(parent)
-            self._procs.append(proc)
         try:
+            for a, b in self.blocks:
+                build = {
+                    "env_id": env_id,
+                    "n_envs": b - a,
+                    "seed": None if seed is None else seed + a,
+                    "env_kwargs": dict(env_kwargs or {}),
+                    "residual": residual,
+                    "gamma": gamma,
+                }
+                parent, child = ctx.Pipe()
+                proc = ctx.Process(target=_worker, args=(child, build, warm_up), daemon=True)
+                self._conns.append(parent)
+                proc.start()
+                self._procs.append(proc)
+                child.close()
             spaces = self._gather(range(len(self.blocks)))
         except BaseException:
             self._terminate()
@@ -228,36 +238,53 @@ class ShardedVecEnv(_sb3_vec_env_base()):
         a, b = self.blocks[w]
         return f"ShardedVecEnv worker {w} (rows {a}..{b - 1})"
 
-    def _recv(self, w: int):
-        try:
-            status, payload = self._conns[w].recv()
-        except (EOFError, ConnectionResetError, BrokenPipeError) as exc:
-            self._procs[w].join(timeout=1.0)
-            raise RuntimeError(
-                f"{self._where(w)} exited unexpectedly (exit code {self._procs[w].exitcode})"
-            ) from exc
-        return status, payload
+    def _lost(self, w: int, exc: BaseException) -> RuntimeError:
+        """Worker ``w``'s pipe broke: the env is closed (its rows are out of step)."""
+        self._procs[w].join(timeout=1.0)
+        self._terminate()
+        err = RuntimeError(
+            f"{self._where(w)} exited unexpectedly (exit code {self._procs[w].exitcode}); "
+            "the ShardedVecEnv is closed"
+        )
+        err.__cause__ = exc
+        return err
 
-    def _gather(self, workers) -> list:
-        """Replies of ``workers`` in order; after reading all of them, the first error."""
+    def _send(self, w: int, msg) -> None:
+        if self.closed:
+            raise RuntimeError("ShardedVecEnv is closed")
+        try:
+            self._conns[w].send(msg)
+        except (BrokenPipeError, ConnectionResetError, EOFError, OSError) as exc:
+            raise self._lost(w, exc) from exc
+
+    def _gather(self, workers, fatal: bool = False) -> list:
+        """Replies of ``workers`` in order; after reading all of them, the first error.
+
+        ``fatal``: an error leaves the workers' rows out of step with each other (a
+        step), so the env is closed before the error is raised.
+        """
         out, error = [], None
         for w in workers:
-            status, payload = self._recv(w)
+            try:
+                status, payload = self._conns[w].recv()
+            except (EOFError, ConnectionResetError, BrokenPipeError, OSError) as exc:
+                raise self._lost(w, exc) from exc
             if status == "error" and error is None:
                 exc, tb = payload
                 exc.add_note(f"raised in {self._where(w)}:\n{tb}")
                 error = exc
             out.append(payload)
         if error is not None:
+            if fatal:
+                self._terminate()
+                error.add_note("the ShardedVecEnv is closed: its workers' rows are out of step")
             raise error
         return out
 
     def _call(self, cmd: str, args: Sequence) -> list:
         """Send ``(cmd, args[w])`` to every worker; their replies in worker order."""
-        if self.closed:
-            raise RuntimeError("ShardedVecEnv is closed")
-        for conn, arg in zip(self._conns, args, strict=True):
-            conn.send((cmd, arg))
+        for w, arg in enumerate(args):
+            self._send(w, (cmd, arg))
         return self._gather(range(len(self.blocks)))
 
     def _by_worker(self, indices) -> list[list[int] | None]:
@@ -273,12 +300,10 @@ class ShardedVecEnv(_sb3_vec_env_base()):
 
     def _per_row(self, cmd: str, make_arg, indices) -> list:
         """``cmd`` on the workers holding ``indices``; results in the order of ``indices``."""
-        if self.closed:
-            raise RuntimeError("ShardedVecEnv is closed")
         local = self._by_worker(indices)
         busy = [w for w, idx in enumerate(local) if idx is not None]
         for w in busy:
-            self._conns[w].send((cmd, make_arg(local[w])))
+            self._send(w, (cmd, make_arg(local[w])))
         results = dict(zip(busy, self._gather(busy), strict=True))
         queues = {w: iter(results[w]) for w in busy}
         order = [int(i) for i in self._get_indices(indices)]
@@ -298,17 +323,17 @@ class ShardedVecEnv(_sb3_vec_env_base()):
         a = np.asarray(actions)
         if a.shape[:1] != (self.num_envs,):
             raise ValueError(f"actions must have {self.num_envs} rows, got shape {a.shape}")
-        if self.closed:
-            raise RuntimeError("ShardedVecEnv is closed")
-        for conn, (lo, hi) in zip(self._conns, self.blocks, strict=True):
-            conn.send(("step", a[lo:hi]))
+        if not np.all(np.isfinite(a)):  # before any row moves, as the one-process env
+            raise ValueError("actions must be finite")
+        for w, (lo, hi) in enumerate(self.blocks):
+            self._send(w, ("step", a[lo:hi]))
         self._actions = a
 
     def step_wait(self):
         if self._actions is None:
             raise RuntimeError("ShardedVecEnv.step_wait without step_async")
         self._actions = None
-        replies = self._gather(range(len(self.blocks)))
+        replies = self._gather(range(len(self.blocks)), fatal=True)
         obs = np.concatenate([r[0] for r in replies])
         rew = np.concatenate([r[1] for r in replies])
         done = np.concatenate([r[2] for r in replies])
@@ -327,6 +352,16 @@ class ShardedVecEnv(_sb3_vec_env_base()):
         self._per_row("set_attr", lambda idx: (attr_name, value, idx), indices)
 
     def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list:
+        """The method on the env of each row in ``indices`` (None: every row).
+
+        Each worker's env holds its rows with their own local numbering, and what
+        its rows share (the task attributes of ``configure_task``) is per worker:
+        call shared settings with ``indices=None``. Methods that take a row number
+        (:data:`ROW_METHODS`) are refused: their numbers would be a worker's.
+        """
+        if method_name in ROW_METHODS:
+            raise ValueError(f"ShardedVecEnv.env_method: {method_name!r} takes a row number, "
+                             "which would be local to a worker; not available sharded")  # fmt: skip
         return self._per_row(
             "env_method", lambda idx: (method_name, method_args, method_kwargs, idx), indices
         )
@@ -337,7 +372,6 @@ class ShardedVecEnv(_sb3_vec_env_base()):
     def close(self) -> None:
         if self.closed:
             return
-        self.closed = True
         for conn in self._conns:
             try:
                 conn.send(("close", None))
@@ -348,10 +382,12 @@ class ShardedVecEnv(_sb3_vec_env_base()):
         self._terminate()
 
     def _terminate(self) -> None:
+        """Close the pipes (a worker waiting for a command ends), then the processes."""
+        self.closed = True
+        for conn in self._conns:
+            conn.close()
         for proc in self._procs:
             proc.join(timeout=5.0)
             if proc.is_alive():
                 proc.terminate()
                 proc.join(timeout=5.0)
-        for conn in self._conns:
-            conn.close()

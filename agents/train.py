@@ -37,7 +37,7 @@ import sys
 import time
 from pathlib import Path
 
-from agents.curriculum import CurriculumSpec, curriculum_callback
+from agents.curriculum import CurriculumSpec, curriculum_callback, set_tolerances
 from agents.runs import (
     ALGOS,
     DEFAULT_ENV,
@@ -371,88 +371,94 @@ def train(args: argparse.Namespace, argv: list[str]) -> Path:
         residual=residual,
         workers=workers,
     )
-    cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[args.algo]
-    done = 0
-    last = last_checkpoint(ckpt) if args.resume else None
-    if last is not None:
-        if normalize and (last / "vecnormalize.pkl").exists():
-            venv = VecNormalize.load(str(last / "vecnormalize.pkl"), venv.venv)
-        model = cls.load(
-            last / "model.zip", env=venv, device=args.device, tensorboard_log=str(folder / "tb")
-        )
-        if (last / "replay_buffer.pkl").exists():
-            model.load_replay_buffer(last / "replay_buffer.pkl")
-        done = int(model.num_timesteps)
-        print(f"resuming {folder} at {done} of {n_timesteps} steps", flush=True)
-    else:
-        kwargs = {k: v for k, v in hp.items() if k != "policy"}
-        if "action_noise" in kwargs:
-            kwargs["action_noise"] = _action_noise(kwargs.pop("action_noise"))
-        model = cls(
-            hp.get("policy", "MlpPolicy"), venv, seed=args.seed, device=args.device,
-            tensorboard_log=str(folder / "tb"), verbose=0, **kwargs,
+    try:  # the envs' worker processes end with the run, however it ends
+        cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[args.algo]
+        done = 0
+        last = last_checkpoint(ckpt) if args.resume else None
+        if last is not None:
+            if normalize and (last / "vecnormalize.pkl").exists():
+                venv = VecNormalize.load(str(last / "vecnormalize.pkl"), venv.venv)
+            model = cls.load(
+                last / "model.zip", env=venv, device=args.device, tensorboard_log=str(folder / "tb")
+            )
+            if (last / "replay_buffer.pkl").exists():
+                model.load_replay_buffer(last / "replay_buffer.pkl")
+            done = int(model.num_timesteps)
+            print(f"resuming {folder} at {done} of {n_timesteps} steps", flush=True)
+        else:
+            kwargs = {k: v for k, v in hp.items() if k != "policy"}
+            if "action_noise" in kwargs:
+                kwargs["action_noise"] = _action_noise(kwargs.pop("action_noise"))
+            model = cls(
+                hp.get("policy", "MlpPolicy"), venv, seed=args.seed, device=args.device,
+                tensorboard_log=str(folder / "tb"), verbose=0, **kwargs,
+            )  # fmt: skip
+        remaining = max(0, n_timesteps - done)
+        eval_cb = same_episodes_eval_callback(
+            eval_env, args.seed + 10_000, n_eval_episodes=eval_episodes,
+            eval_freq=max(eval_freq // n_envs, 1),
+            best_model_save_path=str(folder), log_path=str(folder / "eval"), deterministic=True,
+            verbose=0,
+            callback_on_new_best=SaveVecNormalizeOnBest(folder / "best_vecnormalize.pkl"),
         )  # fmt: skip
-    remaining = max(0, n_timesteps - done)
-    eval_cb = same_episodes_eval_callback(
-        eval_env, args.seed + 10_000, n_eval_episodes=eval_episodes,
-        eval_freq=max(eval_freq // n_envs, 1),
-        best_model_save_path=str(folder), log_path=str(folder / "eval"), deterministic=True,
-        verbose=0, callback_on_new_best=SaveVecNormalizeOnBest(folder / "best_vecnormalize.pkl"),
-    )  # fmt: skip
-    history = folder / "eval" / "evaluations.npz"
-    if last is not None and history.exists():  # keep the evaluation history and best score
-        import numpy as np
+        history = folder / "eval" / "evaluations.npz"
+        if last is not None and history.exists():  # keep the evaluation history and best score
+            import numpy as np
 
-        h = np.load(history)
-        eval_cb.evaluations_timesteps = list(h["timesteps"])
-        eval_cb.evaluations_results = [list(r) for r in h["results"]]
-        eval_cb.evaluations_length = [list(r) for r in h["ep_lengths"]]
-        if "successes" in h:  # info["is_success"] of the evaluation episodes
-            eval_cb.evaluations_successes = [list(r) for r in h["successes"]]
-        if len(h["results"]):
-            eval_cb.best_mean_reward = float(np.max(np.mean(h["results"], axis=1)))
-        if (folder / "eval" / "sway.npz").exists():
-            with np.load(folder / "eval" / "sway.npz") as sw:
-                eval_cb.evaluations_sway = [list(r) for r in sw["sway"]]
-    curriculum_cb = None if curriculum is None else curriculum_callback(curriculum)
-    if curriculum_cb is not None and last is not None and (last / CURRICULUM_STATE).exists():
-        try:
-            curriculum_cb.restore(json.loads((last / CURRICULUM_STATE).read_text()))
-        except ValueError as exc:  # JSONDecodeError is a ValueError
-            raise ValueError(f"{last / CURRICULUM_STATE}: {exc}") from exc
-    extra = None if curriculum_cb is None else (lambda: {CURRICULUM_STATE: curriculum_cb.state()})
-    callbacks = CallbackList(
-        [AtomicCheckpoint(ckpt, max(save_freq // n_envs, 1) * n_envs, extra), eval_cb]
-        + ([] if curriculum_cb is None else [curriculum_cb])
-    )
-    t0 = time.perf_counter()
-    if remaining:
-        model.learn(
-            total_timesteps=remaining,
-            callback=callbacks,
-            reset_num_timesteps=done == 0,
-            progress_bar=not args.no_progress,
-            tb_log_name="run",
+            h = np.load(history)
+            eval_cb.evaluations_timesteps = list(h["timesteps"])
+            eval_cb.evaluations_results = [list(r) for r in h["results"]]
+            eval_cb.evaluations_length = [list(r) for r in h["ep_lengths"]]
+            if "successes" in h:  # info["is_success"] of the evaluation episodes
+                eval_cb.evaluations_successes = [list(r) for r in h["successes"]]
+            if len(h["results"]):
+                eval_cb.best_mean_reward = float(np.max(np.mean(h["results"], axis=1)))
+            if (folder / "eval" / "sway.npz").exists():
+                with np.load(folder / "eval" / "sway.npz") as sw:
+                    eval_cb.evaluations_sway = [list(r) for r in sw["sway"]]
+        curriculum_cb = None if curriculum is None else curriculum_callback(curriculum)
+        if curriculum_cb is not None and last is not None and (last / CURRICULUM_STATE).exists():
+            try:
+                curriculum_cb.restore(json.loads((last / CURRICULUM_STATE).read_text()))
+            except ValueError as exc:  # JSONDecodeError is a ValueError
+                raise ValueError(f"{last / CURRICULUM_STATE}: {exc}") from exc
+        extra = (None if curriculum_cb is None
+                 else (lambda: {CURRICULUM_STATE: curriculum_cb.state()}))  # fmt: skip
+        callbacks = CallbackList(
+            [AtomicCheckpoint(ckpt, max(save_freq // n_envs, 1) * n_envs, extra), eval_cb]
+            + ([] if curriculum_cb is None else [curriculum_cb])
         )
-    wall = time.perf_counter() - t0
-    save_checkpoint(model, ckpt, None if extra is None else extra())
-    save_model(model, folder / "final_model.zip")
-    if normalize:
-        save_vecnormalize(model.get_vec_normalize_env(), folder / "vecnormalize.pkl")
-    info = {
-        "num_timesteps": int(model.num_timesteps),
-        "wall_time_s": wall,
-        "seed": args.seed,
-        "algo": args.algo,
-        "env": args.env,
-    }
-    atomic_write_text(folder / "training.json", json.dumps(info, indent=2))
-    print(
-        f"trained {args.algo} on {args.env}: {model.num_timesteps} steps in {wall:.0f} s"
-        f" -> {folder}"
-    )
-    venv.close()
-    eval_env.close()
+        if curriculum is not None:  # the first episodes (drawn before any callback) at the stage
+            set_tolerances(venv, curriculum.at(curriculum_cb.stage))
+        t0 = time.perf_counter()
+        if remaining:
+            model.learn(
+                total_timesteps=remaining,
+                callback=callbacks,
+                reset_num_timesteps=done == 0,
+                progress_bar=not args.no_progress,
+                tb_log_name="run",
+            )
+        wall = time.perf_counter() - t0
+        save_checkpoint(model, ckpt, None if extra is None else extra())
+        save_model(model, folder / "final_model.zip")
+        if normalize:
+            save_vecnormalize(model.get_vec_normalize_env(), folder / "vecnormalize.pkl")
+        info = {
+            "num_timesteps": int(model.num_timesteps),
+            "wall_time_s": wall,
+            "seed": args.seed,
+            "algo": args.algo,
+            "env": args.env,
+        }
+        atomic_write_text(folder / "training.json", json.dumps(info, indent=2))
+        print(
+            f"trained {args.algo} on {args.env}: {model.num_timesteps} steps in {wall:.0f} s"
+            f" -> {folder}"
+        )
+    finally:
+        venv.close()
+        eval_env.close()
     return folder
 
 

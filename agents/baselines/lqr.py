@@ -319,6 +319,8 @@ class LQRPolicy:
             self.schedule, self.spectral_radius, self.radial_observer = design_schedule(
                 model, self.nodes_x, self.nodes_l, T, self._a_max, self.settings, analyses
             )
+            for v in self.schedule.values():  # fixed for the episode (the packed copy)
+                v.setflags(write=False)
             self._packed = PackedSchedule(self.schedule)  # the per-step interpolation
             if planning is not None:
                 self.plan = planning.result()

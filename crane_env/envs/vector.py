@@ -286,7 +286,13 @@ class CraneVectorEnv(VectorEnv):
     def park(self, i: int) -> None:
         """Stop row ``i`` now, until the next :meth:`reset`: it stays done, draws no new
         episode and the kernels skip it (a batch of runs of unequal length parks each
-        row whose last episode has ended)."""
+        row whose last episode has ended). Next-step autoreset only: in same-step mode
+        a finished row is reset within the step that ends it.
+
+        Raises ``ValueError`` in same-step mode.
+        """
+        if self.autoreset_mode != AutoresetMode.NEXT_STEP:
+            raise ValueError("park needs the NEXT_STEP autoreset mode")
         self.parked[i] = True
         self._done[i] = True
 

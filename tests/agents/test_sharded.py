@@ -92,6 +92,8 @@ def test_worker_errors_name_the_worker(sharded):
         sharded.step(bad)
     with pytest.raises(ValueError, match="actions must have 3 rows"):
         sharded.step_async(np.zeros((2, 3), np.float32))
+    with pytest.raises(ValueError, match="row number"):  # its numbers would be a worker's
+        sharded.env_method("park", 0, indices=[2])
     obs, *_ = sharded.step(np.zeros((3, 3), np.float32))  # the env still serves
     assert obs.shape == (3, sharded.observation_space.shape[0]) and np.all(np.isfinite(obs))
 
@@ -109,3 +111,20 @@ def test_closed_env_refuses_commands():
     with pytest.raises(RuntimeError, match="closed"):
         venv.reset()
     venv.close()  # closing twice is fine
+
+
+def test_a_dead_worker_closes_the_env():
+    """A worker killed between steps: the next step names it and its exit code, and the
+    env is closed (its other rows would be out of step), its processes gone."""
+    import os
+    import signal
+
+    venv = ShardedVecEnv(ENV, 2, 0, KWARGS, workers=2)
+    venv.reset()
+    os.kill(venv._procs[1].pid, signal.SIGKILL)
+    venv._procs[1].join(timeout=10.0)
+    with pytest.raises(RuntimeError, match=r"worker 1 \(rows 1..1\) exited unexpectedly"):
+        venv.step(np.zeros((2, 3), np.float32))
+    assert venv.closed and all(not p.is_alive() for p in venv._procs)
+    with pytest.raises(RuntimeError, match="closed"):
+        venv.get_attr("num_envs")

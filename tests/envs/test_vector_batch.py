@@ -276,3 +276,6 @@ def test_seed_next_and_park_control_single_rows():
     assert 0.0 <= venv.payload_sway(1) < 10.0
     venv.reset(seed=1)
     assert not venv.parked.any() and venv.episodes[0] is not ep
+    same_step = CraneVectorEnv(2, autoreset_mode=AutoresetMode.SAME_STEP, **EARLY)
+    with pytest.raises(ValueError, match="NEXT_STEP"):  # a finished row resets in its step
+        same_step.park(0)
