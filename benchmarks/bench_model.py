@@ -227,7 +227,7 @@ def run_agents(
     steps = (128 if quick else 2048) if train_steps is None else int(train_steps)
     if steps > 0:
         out.update(bench_residual_train(steps, n_envs=2 if quick else None,
-                                        rounds=1 if quick else 2))  # fmt: skip
+                                        rounds=1 if quick else 3))  # fmt: skip
     else:
         out.update({f"residual_train_steps_per_s{k}": None
                     for k in ("", "_workers", "_serial", "_fd_serial")})  # fmt: skip

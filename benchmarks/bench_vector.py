@@ -248,7 +248,7 @@ QUICK = {"n_steps": 20, "n_single": 200, "rounds": 1}
 
 
 def bench_residual_train(
-    steps: int = 2048, n_envs: int | None = None, seed: int = 0, rounds: int = 2
+    steps: int = 2048, n_envs: int | None = None, seed: int = 0, rounds: int = 3
 ) -> dict:
     """Residual PPO on the LQR, end to end, on four routes side by side.
 
