@@ -189,6 +189,8 @@ def test_evaluate_on_ray_equals_serial(ray_local, tmp_path):
 
 
 @ray_group
+@pytest.mark.slow  # a whole diagnosis twice (about a minute); the worker-process route is in
+# the default suite (tests/sysid/test_field_robust.py)
 def test_identify_on_ray_equals_serial(ray_local, tmp_path, monkeypatch):
     import crane_env.cli as cli
     from crane_env.sysid.diagnosis import identify
