@@ -37,7 +37,6 @@ from crane_env.envs import metrics
 from crane_env.envs.batch_reward import BatchTask
 from crane_env.envs.core import TaskCore
 from crane_env.envs.infos import stack_columns
-from crane_env.envs.infos import stack_infos as _stack_infos  # noqa: F401  (tests use it)
 from crane_env.model import kernels as _k
 from crane_env.model.coordinates import N_X
 from crane_env.model.simulation import BatchModel, n_substeps

@@ -171,16 +171,19 @@ def group_energies(phi: np.ndarray, w2: np.ndarray, M: np.ndarray, K: np.ndarray
     energy). K is nearly block-diagonal over the groups (the springs of eq. (26)
     act on single groups), unlike M, whose large rigid-body couplings (e.g.
     torsion nu_z and jib bending q_v) would smear a kinetic-energy split.
-    ``M`` and ``w2`` are accepted for interface symmetry.
+    ``M`` and ``w2`` are accepted for interface symmetry. Stacked inputs
+    (``phi`` (..., n_m, n), ``K`` (..., n_m, n_m)) give (..., n_modes, n_groups),
+    each point's fractions bit for bit those of the point alone.
     """
     del M, w2
-    groups = _group_index(phi.shape[0])
-    out = np.empty((phi.shape[1], len(groups)))
+    groups = _group_index(phi.shape[-2])
+    out = np.empty((*phi.shape[:-2], phi.shape[-1], len(groups)))
     for g, idx in enumerate(groups):
-        p = phi[idx]
-        out[:, g] = 0.5 * np.einsum("im,ij,jm->m", p, K[idx[:, None], idx], p)
+        p = phi[..., idx, :]
+        Kg = K[..., idx[:, None], idx]
+        out[..., g] = 0.5 * np.einsum("...im,...ij,...jm->...m", p, Kg, p)
     out = np.clip(out, 0.0, None)
-    return out / out.sum(axis=1, keepdims=True)
+    return out / out.sum(axis=-1, keepdims=True)
 
 
 @functools.lru_cache(maxsize=4)
@@ -218,10 +221,14 @@ def mode_kinds(
 
 
 def normalise_signs(phi: np.ndarray, M: np.ndarray) -> np.ndarray:
-    """Deterministic sign: the largest mass-weighted entry of each mode is positive."""
-    w = phi * np.sqrt(np.diag(M))[:, None]
-    k = np.argmax(np.abs(w), axis=0)
-    s = np.sign(w[k, np.arange(phi.shape[1])])
+    """Deterministic sign: the largest mass-weighted entry of each mode is positive.
+
+    Stacked inputs (``phi`` (..., n_m, n), ``M`` (..., n_m, n_m)) are normalised point
+    by point.
+    """
+    w = phi * np.sqrt(np.diagonal(M, axis1=-2, axis2=-1))[..., :, None]
+    k = np.argmax(np.abs(w), axis=-2)
+    s = np.sign(np.take_along_axis(w, k[..., None, :], axis=-2))
     s[s == 0] = 1.0
     return phi * s
 
@@ -519,19 +526,8 @@ def modal_analysis_batch(model: CraneModel, x0s: Sequence[np.ndarray]) -> list[M
             f"linearisation (39) is not positive definite (w^2 = {w2.min():.3g}): "
             "the position of rest is unstable"
         )
-    # normalise_signs and group_energies of every point, stacked (same operations)
-    wgt = phi * np.sqrt(np.diagonal(Ms, axis1=1, axis2=2))[:, :, None]
-    k = np.argmax(np.abs(wgt), axis=1)
-    sgn = np.sign(np.take_along_axis(wgt, k[:, None, :], axis=1))
-    sgn[sgn == 0] = 1.0
-    phi = phi * sgn
-    groups = _group_index(phi.shape[1])
-    frac = np.empty((len(x0s), phi.shape[2], len(groups)))
-    for g, idx in enumerate(groups):
-        p = phi[:, idx]
-        frac[:, :, g] = 0.5 * np.einsum("bim,bij,bjm->bm", p, Ks[:, idx[:, None], idx], p)
-    frac = np.clip(frac, 0.0, None)
-    frac = frac / frac.sum(axis=2, keepdims=True)
+    phi = normalise_signs(phi, Ms)
+    frac = group_energies(phi, w2, Ms, Ks)
     return [_result(model, x0, lin, np.sqrt(w2[b]), phi[b], dirs[b], frac[b])
             for b, (x0, lin) in enumerate(zip(x0s, lins, strict=True))]  # fmt: skip
 

@@ -402,7 +402,7 @@ def test_stacked_infos_match_gymnasium_add_info():
     """The vector env's one-pass info stacking equals Gymnasium's row-by-row _add_info."""
     from gymnasium.vector import VectorEnv
 
-    from crane_env.envs.vector import _stack_infos
+    from crane_env.envs.infos import stack_infos as _stack_infos
 
     rows = [
         {"a": 1.5, "b": True, "c": np.arange(3.0), "d": {"e": 2.0}, "s": "x"},
